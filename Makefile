@@ -20,7 +20,7 @@ demo: venv
 
 lint: venv
 	$(BIN)/ruff check .
-	$(BIN)/mypy fremen planner drivers
+	$(BIN)/mypy nodes fremen planner drivers
 	$(BIN)/lint-imports
 
 test: lint

@@ -8,40 +8,19 @@ Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``demo``, ``map``
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import logging
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from fremen.storage import StorageError, atomic_write_bytes
-from nodes.config import ConfigError, StackConfig, load_stack
-
-#: Built-in nodes: name -> (module, config class name or None). Each module has run(stack, name).
-NODES: dict[str, tuple[str, str | None]] = {
-    "map_server": ("nodes.map_server", "MapServerConfig"),
-    "sim": ("nodes.sim", "SimNodeConfig"),
-    "driver": ("nodes.driver", "DriverConfig"),
-    "localiser": ("nodes.localiser", "LocaliserConfig"),
-    "mapper": ("nodes.mapper", "MapperConfig"),
-    "planner": ("nodes.planner_node", "PlannerNodeConfig"),
-    "patrol": ("nodes.patrol_node", "PatrolNodeConfig"),
-}
-
-
-def validate_node_config(stack: StackConfig, name: str) -> Any:
-    module, cls_name = NODES[name]
-    if cls_name is None:
-        return None
-    cls = getattr(importlib.import_module(module), cls_name)
-    return stack.node_config(name, cls)
+from nodes.runtime import registry
+from nodes.runtime.config import ConfigError, load_stack
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from nodes.launcher import Launcher
-    from nodes.runtime import setup_logging
+    from nodes.runtime.launcher import Launcher
+    from nodes.runtime.node import setup_logging
 
     launcher = Launcher(args.config, with_router=not args.no_router)
     setup_logging(launcher.stack.log_level)
@@ -50,23 +29,21 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
-    from nodes.runtime import setup_logging
+    from nodes.runtime.node import setup_logging
 
     stack = load_stack(args.config)
     setup_logging(stack.log_level)
-    if args.name not in NODES:
-        print(f"fremen-nav: no built-in node {args.name!r} (built-in: {', '.join(NODES)})",
-              file=sys.stderr)
+    if args.name not in registry.NODES:
+        print(f"fremen-nav: no built-in node {args.name!r} "
+              f"(built-in: {', '.join(registry.NODES)})", file=sys.stderr)
         return 2
-    validate_node_config(stack, args.name)
-    module = importlib.import_module(NODES[args.name][0])
-    run: Callable[[StackConfig, str], None] = module.run
-    run(stack, args.name)
+    registry.validate_node_config(stack, args.name)
+    registry.spec(args.name).run_function()(stack, args.name)
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from nodes.demo import run_demo
+    from nodes.apps.demo import run_demo
 
     return run_demo(Path(args.out), days=args.days)
 
@@ -154,24 +131,24 @@ def cmd_map_info(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "sim":
-        from nodes import bench_sim
+        from nodes.bench import sim as bench_sim
 
         return bench_sim.main(args.json, quick=args.quick)
     if args.what == "planner":
-        from nodes import bench_planner
+        from nodes.bench import planner as bench_planner
 
         return bench_planner.main(args.map, args.json, quick=args.quick)
     if args.what in ("localiser", "mapper"):
-        from nodes import bench_localiser
+        from nodes.bench import localiser as bench_localiser
 
         return bench_localiser.main(args.what, args.json, quick=args.quick)
-    from nodes import bench
+    from nodes.bench import fremen as bench
 
     return bench.main(args.what, args.json, quick=args.quick)
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from fremen import door
+    from nodes.experiments import door
 
     if args.what == "door":
         report = door.run_door_experiment(Path(args.data))
@@ -181,8 +158,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(f"wrote {args.json}")
         return 0
     if args.what == "carmen":
-        from fremen.accuracy import run_carmen_experiment
-        from nodes.bench_localiser import format_carmen_report
+        from nodes.bench.localiser import format_carmen_report
+        from nodes.experiments.carmen import run_carmen_experiment
 
         result = run_carmen_experiment(args.log, args.seed, subsample=args.subsample,
                                        max_scans=args.max_scans,
@@ -196,13 +173,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment_sim_localisation(args: argparse.Namespace) -> int:
-    from nodes.experiments import localisation_sim
+    from nodes.experiments import sim_localisation as localisation_sim
 
     return localisation_sim.main(args.trials, args.seed, args.json, quick=args.quick)
 
 
 def cmd_import_carmen(args: argparse.Namespace) -> int:
-    from nodes.carmen_io import import_carmen
+    from nodes.tools.carmen import import_carmen
 
     summary = import_carmen(args.log, args.out, ns=args.ns, odometry=args.odometry,
                             seed=args.seed, max_range_m=args.max_range,

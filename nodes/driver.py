@@ -38,9 +38,9 @@ from drivers.laser import (
 )
 from drivers.s300_reader import S300Session
 from drivers.scitos_can import BatteryStatus, EnableMotors, ScitosCodec, VelocityCommand
-from nodes import keys, messages
-from nodes.config import StackConfig
-from nodes.runtime import Node
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.node import Node
 
 
 @dataclass(frozen=True)

@@ -48,9 +48,9 @@ from fremen.localisation.mcl import (
     covariance_from_ros,
     ros_pose_covariance,
 )
-from nodes import keys, messages
-from nodes.config import StackConfig
-from nodes.inputs import (
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.inputs import (
     MAP_FRAMES,
     Mailbox,
     OdomBuffer,
@@ -59,7 +59,7 @@ from nodes.inputs import (
     pose_of,
     scan_of,
 )
-from nodes.runtime import Node
+from nodes.runtime.node import Node
 
 
 # ---------------------------------------------------------------------- config

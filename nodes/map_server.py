@@ -20,9 +20,9 @@ from typing import Any, Literal
 from fremen import mapio
 from fremen.gate import GateConfig, IntegrationResult, MapGate
 from fremen.grid import DEFAULT_PERIODS_S, FremenGrid, GridMismatchError, ObservationError
-from nodes import keys, messages
-from nodes.config import StackConfig
-from nodes.runtime import Node
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.node import Node
 
 
 @dataclass(frozen=True)

@@ -46,9 +46,9 @@ from fremen.mapping import (
     ScanMatchConfig,
     align_to_map,
 )
-from nodes import keys, messages
-from nodes.config import StackConfig
-from nodes.inputs import (
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.inputs import (
     MAP_FRAMES,
     Mailbox,
     OdomBuffer,
@@ -58,7 +58,7 @@ from nodes.inputs import (
     pose_of,
     scan_of,
 )
-from nodes.runtime import Node, ServiceError, call
+from nodes.runtime.node import Node, ServiceError, call
 
 
 def _align_default() -> ScanMatchConfig:

@@ -17,9 +17,9 @@ from datetime import datetime, timedelta, timezone
 from drivers.sim.devices import DevicePorts, SimulatedRobot
 from drivers.sim.raycast import Pose2D
 from drivers.sim.world import load_config
-from nodes import keys, messages
-from nodes.config import StackConfig
-from nodes.runtime import Node
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.node import Node
 
 
 @dataclass(frozen=True)

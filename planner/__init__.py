@@ -4,7 +4,7 @@ control, recoveries and the patrol executive's logic. No middleware here: the no
 
 Submodules: :mod:`planner.costmap`, :mod:`planner.global_planner`, :mod:`planner.local`,
 :mod:`planner.recovery`, :mod:`planner.patrol`, :mod:`planner.gridsearch` (reference
-search for tests and benchmarks) and :mod:`planner.bench`. ``planner.global_planner``
+search for tests and benchmarks) and :mod:`nodes.bench.planner_cases`. ``planner.global_planner``
 imports OMPL; import it only where planning happens.
 """
 

@@ -342,3 +342,24 @@ def mark_scan(
         probability=costmap.probability,
     )
     return MarkResult(new, marked, dropped)
+
+
+def raycast(
+    costmap: Costmap,
+    pose: tuple[float, float, float],
+    angles_rad: npt.NDArray[np.float64],
+    range_max_m: float = 30.0,
+) -> npt.NDArray[np.float64]:
+    """Ranges (m) from ``pose`` (map frame) along ``angles_rad`` (relative to its yaw) to
+    the first obstacle cell, ``inf`` if none within ``range_max_m``. Vectorised over
+    beams x samples (half-cell sampling)."""
+    step = 0.5 * costmap.resolution_m
+    d = np.arange(1, int(range_max_m / step) + 1) * step
+    a = pose[2] + np.asarray(angles_rad, dtype=float)
+    x = pose[0] + np.cos(a)[:, None] * d[None, :]
+    y = pose[1] + np.sin(a)[:, None] * d[None, :]
+    row, col, inside = costmap.world_to_cell(x, y)
+    hit = np.where(inside, costmap.obstacle[row, col], False)
+    any_hit = hit.any(axis=1)
+    first = hit.argmax(axis=1)
+    return np.where(any_hit, d[first], np.inf)

@@ -3,7 +3,7 @@
 They live under ``nodes`` because the import contracts forbid ``fremen`` from depending on
 ``drivers``; they import neither zenoh nor rerun, and are pure, seeded functions.
 
-* :mod:`nodes.experiments.localisation_sim`: the simulation accuracy figures of the MCL
+* :mod:`nodes.experiments.sim_localisation`: the simulation accuracy figures of the MCL
   localiser and the patrol mapper (tracking RMSE, global localisation, kidnapping, patrol
   map agreement).
 """

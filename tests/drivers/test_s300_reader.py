@@ -4,7 +4,6 @@ pseudo-terminal and over TCP (garbage, bad CRCs, staleness, reconnects)."""
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 
@@ -15,14 +14,7 @@ from drivers import ports, s300
 from drivers.laser import LaserScanData, open_serial_link
 from drivers.s300_reader import S300Reader, S300Session
 from drivers.sim.devices import SimulatedS300
-
-
-def wait_until(pred: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.005)
+from tests.helpers import wait_until
 
 
 def telegram(cm: int | np.ndarray = 250, n: int = 1, **kw: object) -> bytes:

@@ -4,21 +4,13 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fremen.carmen import LaserRecord, OdomRecord, ReadStats, iter_log, parse_line, read_log
-
-
-def shared_data() -> Path:
-    env = os.environ.get("FREMEN_SHARED_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[3] / "shared" / "data"
-
-
-ACES = shared_data() / "carmen" / "aces-corrected.log.gz"
+from tests.helpers import ACES, needs_aces
 
 FLASER_3 = "FLASER 3 1.0 2.0 50.0 1.5 -2.0 0.25 1.4 -2.1 0.2 12.5 host 12.6"
 ODOM = "ODOM 1.0 2.0 0.5 0.3 0.1 0.0 10.25 pippo 10.26"
@@ -109,7 +101,7 @@ def test_truncated_gzip_keeps_what_was_read(tmp_path: Path) -> None:
     assert log.stats.skipped and "read error" in log.stats.skipped[-1][1]
 
 
-@pytest.mark.skipif(not ACES.exists(), reason="shared ACES log not available")
+@needs_aces
 def test_aces_log() -> None:
     log = read_log(ACES)
     assert len(log.lasers) == 440 and len(log.odometry) == 7814

@@ -29,32 +29,14 @@ from fremen.mapio import (
     probabilities_to_occupancy,
     save_map_yaml,
 )
+from tests.helpers import MAPS, needs_maps
 
 # --------------------------------------------------------------------------- helpers
 
 
-def _shared_maps_dir() -> Path | None:
-    candidates = [Path(__file__).resolve().parents[3] / "shared" / "data" / "maps"]
-    env = os.environ.get("FREMEN_SHARED_DATA")
-    if env:
-        # Either the shared data root (holding maps/) or the maps folder itself.
-        candidates += [Path(env) / "maps", Path(env)]
-    for folder in candidates:
-        if (folder / "tb3_sandbox.yaml").is_file() and (folder / "depot.yaml").is_file():
-            return folder
-    return None
-
-
-MAPS = _shared_maps_dir()
-needs_maps = pytest.mark.skipif(
-    MAPS is None,
-    reason="shared maps (tb3_sandbox.yaml, depot.yaml) not found under ../shared/data/maps "
-    "or $FREMEN_SHARED_DATA",
-)
 
 
 def _map(name: str) -> Path:
-    assert MAPS is not None
     return MAPS / f"{name}.yaml"
 
 

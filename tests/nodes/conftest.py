@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
-import signal
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import yaml
 import zenoh
 
-from nodes.config import StackConfig, ZenohConfig
-from nodes.runtime import free_tcp_port, open_router, zenoh_config
+from nodes.runtime.config import StackConfig, ZenohConfig
+from nodes.runtime.node import free_tcp_port, open_router, zenoh_config
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -42,29 +36,3 @@ def client(router: zenoh.Session, stack: StackConfig) -> Iterator[zenoh.Session]
     s = zenoh.open(zenoh_config(stack.zenoh))
     yield s
     s.close()
-
-
-def write_stack(path: Path, endpoint: str, nodes: dict, ns: str = "t") -> Path:
-    doc = {"namespace": ns, "zenoh": {"router_listen": [endpoint]}, "nodes": nodes}
-    path.write_text(yaml.safe_dump(doc))
-    return path
-
-
-@contextlib.contextmanager
-def launched(config: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """``fremen-nav up CONFIG`` as a real process; stopped with SIGINT like Ctrl-C."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)], cwd=REPO,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()

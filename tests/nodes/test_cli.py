@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,12 +11,10 @@ from PIL import Image
 from fremen import mapio
 from fremen.grid import DAY_S, FremenGrid
 from nodes.cli import main
-
-SHARED = Path(os.environ.get("FREMEN_SHARED_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
-MAPS = SHARED / "maps"
+from tests.helpers import MAPS, needs_maps
 
 
-@pytest.mark.skipif(not (MAPS / "tb3_sandbox.yaml").exists(), reason="shared maps not present")
+@needs_maps
 def test_map_import_info_and_predict(tmp_path, capsys):
     grid_path = tmp_path / "sandbox.fremen"
     assert main(["map", "import", str(MAPS / "tb3_sandbox.yaml"), "--out", str(grid_path),

@@ -29,10 +29,10 @@ import zenoh
 
 from drivers.sim.world import UNKNOWN, load_config, rasterise_segments
 from fremen import mapio
-from nodes import keys, messages
-from nodes.config import load_stack
-from nodes.patrol_node import goal_id_of
-from nodes.runtime import free_tcp_port, open_router, wait_for_nodes, zenoh_config
+from nodes.runtime import keys, messages
+from nodes.runtime.config import load_stack
+from nodes.runtime.messages import goal_id_of
+from nodes.runtime.node import free_tcp_port, open_router, wait_for_nodes, zenoh_config
 from nodes.sim import parse_start
 
 REPO = Path(__file__).resolve().parents[2]

@@ -26,9 +26,9 @@ import zenoh
 
 from drivers import ports
 from drivers.scitos_can import EmergencyStop, EmergencyStopReset, ScitosCodec
-from nodes import keys, messages
-from nodes.config import load_stack
-from nodes.runtime import open_router, wait_for_nodes, zenoh_config
+from nodes.runtime import keys, messages
+from nodes.runtime.config import load_stack
+from nodes.runtime.node import open_router, wait_for_nodes, zenoh_config
 
 pytestmark = pytest.mark.system
 
@@ -239,7 +239,7 @@ def test_laser_scans_and_reconnects_after_tcp_drop(stack: Stack) -> None:
 def test_bench_sim_quick(tmp_path: Path) -> None:
     import json
 
-    from nodes import bench_sim
+    from nodes.bench import sim as bench_sim
 
     out = tmp_path / "bench.json"
     assert bench_sim.main(str(out), quick=True) == 0
@@ -254,8 +254,8 @@ def test_bench_sim_quick(tmp_path: Path) -> None:
 
 
 def _driver_node(endpoint: str, channel: str, laser: Any) -> Any:
-    from nodes.config import StackConfig, ZenohConfig
     from nodes.driver import CanConfig, DriverConfig, DriverNode
+    from nodes.runtime.config import StackConfig, ZenohConfig
 
     stack = StackConfig(namespace="t", zenoh=ZenohConfig(router_listen=(endpoint,)))
     cfg = DriverConfig(can=CanConfig(interface="virtual", channel=channel), laser=laser,
@@ -303,8 +303,8 @@ def test_driver_node_counts_unknown_can_ids_and_wrong_dlc_and_carries_on(
 def test_driver_node_publishes_serial_urg_and_s300_scans(router: Any, endpoint: str,
                                                          kind: str) -> None:
     from drivers.sim.devices import SerialScipLaser, SimulatedS300
-    from nodes.config import ZenohConfig
     from nodes.driver import LaserDriverConfig
+    from nodes.runtime.config import ZenohConfig
 
     dev: Any
     if kind == "urg04lx_serial":
@@ -365,8 +365,8 @@ def test_driver_node_publishes_serial_urg_and_s300_scans(router: Any, endpoint: 
 
 
 def test_laser_config_keys_are_typed_and_unknown_ones_rejected(tmp_path: Path) -> None:
-    from nodes.config import ConfigError
     from nodes.driver import DriverConfig
+    from nodes.runtime.config import ConfigError
 
     def load(laser: dict[str, Any]) -> Any:
         p = tmp_path / "s.yaml"

@@ -4,49 +4,36 @@ The node runs in this process against an embedded router; a feeder node publishe
 map (latched), odometry and scans with their recorded stamps, and each step waits for
 the pose stamped like its scan (data, not sleeps). The map comes from the log's
 corrected poses and the odometry is synthesised from them with noise, as in
-:func:`fremen.accuracy.run_carmen_experiment`.
+:func:`nodes.experiments.carmen.run_carmen_experiment`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import queue
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import zenoh
 
-from fremen.accuracy import synthesise_odometry
 from fremen.carmen import read_log
 from fremen.localisation.common import LaserScan, MapGeometry, compose, wrap_angle
 from fremen.localisation.likelihood import LikelihoodFieldConfig
 from fremen.localisation.mcl import MclConfig, SensorModelConfig
 from fremen.localisation.motion import OdometryMotionConfig
 from fremen.mapping.occupancy import OccupancyMapper, OccupancyMapperConfig
-from nodes import keys, messages
-from nodes.config import StackConfig
+from nodes.experiments.carmen import synthesise_odometry
 from nodes.localiser import LocaliserConfig, LocaliserNode
-from nodes.runtime import Node
-
-SHARED = Path(os.environ.get("FREMEN_SHARED_DATA")
-              or Path(__file__).resolve().parents[3] / "shared" / "data")
-ACES = SHARED / "carmen" / "aces-corrected.log.gz"
-needs_aces = pytest.mark.skipif(not ACES.exists(), reason=f"{ACES} not found")
-
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig
+from nodes.runtime.node import Node
+from tests.helpers import ACES, needs_aces, wait_until
 
 # ---------------------------------------------------------------------- helpers
-def wait_until(pred: Callable[[], bool], timeout_s: float = 10.0, what: str = "") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what or pred}")
-        time.sleep(0.005)
 
 
 def scan_msg(t: float, scan: LaserScan) -> Any:
@@ -130,8 +117,6 @@ def aces() -> Aces:
 
 
 def load_aces() -> Aces:
-    if not ACES.exists():
-        pytest.skip(f"{ACES} not found")
     log = read_log(ACES)
     lasers = [r for r in log.lasers if r.laser_pose is not None]
     reference = np.array([r.laser_pose for r in lasers], dtype=float)

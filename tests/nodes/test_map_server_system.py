@@ -10,11 +10,10 @@ import pytest
 import zenoh
 
 from fremen.grid import FremenGrid
-from nodes import keys, messages
-from nodes.config import ZenohConfig
-from nodes.runtime import ServiceError, call, wait_for_nodes, zenoh_config
-
-from .conftest import launched, write_stack
+from nodes.runtime import keys, messages
+from nodes.runtime.config import ZenohConfig
+from nodes.runtime.node import ServiceError, call, wait_for_nodes, zenoh_config
+from tests.helpers import launched, write_stack
 
 pytestmark = pytest.mark.system
 

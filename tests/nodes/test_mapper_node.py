@@ -33,14 +33,14 @@ from drivers.sim.world import load_config
 from fremen import mapio
 from fremen.grid import FremenGrid
 from fremen.localisation.common import MapGeometry, relative
-from nodes import keys, messages
-from nodes.config import StackConfig, ZenohConfig, load_stack
 from nodes.localiser import LocaliserNode
 from nodes.mapper import MapperConfig, MapperNode
-from nodes.runtime import wait_for_nodes, zenoh_config
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig, ZenohConfig, load_stack
+from nodes.runtime.node import wait_for_nodes, zenoh_config
 from nodes.sim import parse_start
+from tests.helpers import REPO, launched, write_stack
 
-from .conftest import REPO, launched, write_stack
 from .test_localiser_node import (
     Aces,
     Feeder,

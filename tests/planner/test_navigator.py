@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.bench import raycast
-from planner.costmap import CostmapConfig, build_costmap
+from planner.costmap import CostmapConfig, build_costmap, raycast
 from planner.global_planner import GlobalPlanner, GlobalPlannerConfig, seed_ompl
 from planner.local import Scan
 from planner.navigator import NavFailure, Navigator, NavigatorConfig, NavInput, NavState

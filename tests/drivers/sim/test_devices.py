@@ -5,7 +5,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import can
@@ -35,16 +35,11 @@ from drivers.sim.devices import (
 from drivers.sim.physics import BaseState
 from drivers.sim.raycast import Pose2D
 from drivers.sim.world import default_config_path, load_config
+from tests.helpers import wait_until
 
 CODEC = ScitosCodec()
 
 
-def wait_until(pred: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.005)
 
 
 def test_frame_text_round_trip() -> None:

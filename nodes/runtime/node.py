@@ -1,0 +1,471 @@
+"""The node runtime: Zenoh sessions, typed publish/subscribe/query, liveliness, stop.
+
+Every node process is a :class:`Node`. It opens one Zenoh session configured for the
+robot's loopback/LAN (multicast scouting off, endpoints from config), declares its
+liveliness token ``{ns}/@node/{name}``, and talks only through the typed helpers here,
+which refuse a message of the wrong type and count (never raise on) bad input.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import zenoh
+
+from nodes.runtime import keys, messages
+from nodes.runtime.config import StackConfig, ZenohConfig
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def setup_logging(level: str = "info") -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), format=LOG_FORMAT)
+
+
+def zenoh_config(
+    zc: ZenohConfig,
+    *,
+    mode: str | None = None,
+    connect: tuple[str, ...] | None = None,
+    listen: tuple[str, ...] | None = None,
+) -> zenoh.Config:
+    """A Zenoh config for loopback/LAN use: explicit endpoints, no multicast scouting."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode or zc.mode))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(zc.endpoints() if connect is None else connect)))
+    cfg.insert_json5("listen/endpoints", json.dumps(list(zc.listen if listen is None else listen)))
+    cfg.insert_json5("scouting/multicast/enabled", json.dumps(bool(zc.multicast_scouting)))
+    ms = int(zc.connect_timeout_s * 1000)
+    cfg.insert_json5("connect/timeout_ms", f"{{router: -1, peer: -1, client: {ms}}}")
+    return cfg
+
+
+def open_router(endpoints: tuple[str, ...]) -> zenoh.Session:
+    """An embedded router: a Zenoh session in router mode listening on ``endpoints``."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"router"')
+    cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints)))
+    cfg.insert_json5("connect/endpoints", "[]")
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(cfg)
+
+
+def encoding_for(msgtype: str) -> zenoh.Encoding:
+    """``application/cdr`` with the ROS type name as the schema, as DESIGN.md fixes."""
+    return zenoh.Encoding.APPLICATION_CDR.with_schema(msgtype)
+
+
+def schema_of(encoding: Any) -> str | None:
+    text = str(encoding)
+    if ";" in text:
+        return text.split(";", 1)[1] or None
+    return None
+
+
+class ServiceError(RuntimeError):
+    """A query got an error reply, no reply, or a reply that did not decode."""
+
+
+class DropCounter:
+    """Counts dropped inputs by reason and logs the first of each and every 100th."""
+
+    def __init__(self, log: logging.Logger) -> None:
+        self._log = log
+        self._lock = threading.Lock()
+        self.counts: collections.Counter[str] = collections.Counter()
+
+    def drop(self, reason: str, detail: str = "") -> None:
+        with self._lock:
+            self.counts[reason] += 1
+            n = self.counts[reason]
+        if n == 1 or n % 100 == 0:
+            self._log.warning("dropped input (%s, %d so far): %s", reason, n, detail)
+
+
+class TypedPublisher:
+    """Publishes one topic's type; anything else is refused with TypeError."""
+
+    def __init__(self, node: Node, topic: keys.Topic, latched: bool) -> None:
+        self.topic = topic
+        self.key = topic.key(node.ns)
+        self._enc = encoding_for(topic.msgtype)
+        self._pub = node.session.declare_publisher(self.key, encoding=self._enc)
+        self._last: bytes | None = None
+        self._lock = threading.Lock()
+        self._queryable = None
+        if latched:
+            # Late joiners query the key itself and get the last sample.
+            self._queryable = node.session.declare_queryable(self.key, self._answer)
+
+    def _answer(self, query: zenoh.Query) -> None:
+        with self._lock:
+            last = self._last
+        if last is not None:
+            query.reply(self.key, last, encoding=self._enc)
+
+    def put(self, msg: Any) -> bytes:
+        if getattr(msg, "__msgtype__", None) != self.topic.msgtype:
+            raise TypeError(
+                f"{self.key} carries {self.topic.msgtype}, refusing "
+                f"{getattr(msg, '__msgtype__', type(msg).__name__)}"
+            )
+        payload = messages.encode(msg, self.topic.msgtype)
+        with self._lock:
+            if self._queryable is not None:
+                self._last = payload
+        self._pub.put(payload)
+        return payload
+
+    def matching(self) -> bool:
+        """Whether any subscriber currently matches this publisher."""
+        return _is_matching(self._pub)
+
+
+class Node:
+    """Base of every node process.
+
+    Args:
+        name: the node's name, used for its liveliness token and logger.
+        stack: the stack config (namespace, Zenoh endpoints, sim time).
+    """
+
+    def __init__(self, name: str, stack: StackConfig) -> None:
+        self.name = name
+        self.stack = stack
+        self.ns = stack.namespace
+        self.log = logging.getLogger(f"fremen_nav.{name}")
+        self.drops = DropCounter(self.log)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self.session = zenoh.open(zenoh_config(stack.zenoh))
+        self._sim_time: float | None = None
+        if stack.use_sim_time:
+            self.subscribe(keys.CLOCK, self._on_clock)
+        self._token: Any = None
+
+    # ------------------------------------------------------------------ time
+    def _on_clock(self, msg: Any) -> None:
+        first = self._sim_time is None
+        self._sim_time = messages.stamp_to_s(msg.clock)
+        if first:
+            try:
+                self.on_clock_ready()
+            except Exception:
+                self.log.exception("on_clock_ready failed")
+
+    def on_clock_ready(self) -> None:
+        """Called once, when a sim-time node first hears ``{ns}/clock``. Override."""
+
+    @property
+    def clock_ready(self) -> bool:
+        """False while a sim-time node has not yet heard ``{ns}/clock``."""
+        return not self.stack.use_sim_time or self._sim_time is not None
+
+    def now(self) -> float:
+        """Unix seconds: the robot's wall clock, or ``{ns}/clock`` with use_sim_time."""
+        if self.stack.use_sim_time:
+            return self._sim_time if self._sim_time is not None else 0.0
+        return time.time()
+
+    # ------------------------------------------------------------------ pub/sub
+    def publisher(self, topic: keys.Topic, *, latched: bool = False) -> TypedPublisher:
+        pub = TypedPublisher(self, topic, latched)
+        self._declared.append(pub)
+        return pub
+
+    def subscribe(
+        self,
+        topic: keys.Topic,
+        callback: Callable[[Any], None],
+        *,
+        msgtype: str | None = None,
+        latched: bool = False,
+    ) -> None:
+        """Decode ``topic`` and call ``callback(msg)`` for each valid sample.
+
+        A sample with another type's schema, a malformed payload, or a callback that
+        raises is counted in :attr:`drops` and logged; the node goes on. With
+        ``latched``, the last sample is also fetched from a latched publisher, so a
+        late joiner does not wait for the next one.
+        """
+        if msgtype is not None and msgtype != topic.msgtype:
+            raise TypeError(f"{topic.key(self.ns)} carries {topic.msgtype}, not {msgtype}")
+        key = topic.key(self.ns)
+
+        def on_sample(sample: Any) -> None:
+            schema = schema_of(sample.encoding)
+            if schema is not None and schema != topic.msgtype:
+                self.drops.drop("wrong_type", f"{key}: got {schema}")
+                return
+            try:
+                msg = messages.decode(sample.payload.to_bytes(), topic.msgtype)
+            except messages.MessageError as exc:
+                self.drops.drop("malformed", f"{key}: {exc}")
+                return
+            try:
+                callback(msg)
+            except Exception as exc:
+                self.drops.drop("handler_error", f"{key}: {exc!r}")
+                self.log.exception("handler for %s failed", key)
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        if latched:
+            def fetch() -> None:
+                for reply in self.session.get(key, timeout=2.0):
+                    if reply.ok is not None:
+                        on_sample(reply.ok)
+
+            self.spawn(fetch, name=f"latched-{topic.suffix}")
+
+    # ------------------------------------------------------------------ services
+    def serve(
+        self,
+        service: keys.Service,
+        handler: Callable[[Mapping[str, str], Any], Any],
+    ) -> None:
+        """Answer queries on ``service`` with ``handler(params, request) -> reply msg``.
+
+        Queries are handled one at a time on a worker thread of this node, so a slow
+        handler never blocks Zenoh's own threads. A handler that raises ``ValueError``
+        (or a subclass) gets an error reply with its message; other exceptions are
+        logged and answered with a generic error.
+        """
+        key = service.key(self.ns)
+        inbox: queue.Queue[Any] = queue.Queue(maxsize=64)
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                inbox.put_nowait(query)
+            except queue.Full:
+                self.drops.drop("overloaded", key)
+                query.reply_err(b"busy: too many queries pending")
+
+        def work() -> None:
+            while not self._stop.is_set():
+                try:
+                    query = inbox.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                try:
+                    self._answer(service, key, handler, query)
+                except Exception as exc:
+                    # The worker must outlive any one query, or the service goes silent.
+                    self.drops.drop("handler_error", f"{key}: {exc!r}")
+                    self.log.exception("service %s: query not answered", key)
+                finally:
+                    query.drop()
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+        self.spawn(work, name=f"serve-{service.suffix}")
+
+    def _answer(self, service: keys.Service, key: str, handler: Callable[..., Any], query: Any) -> None:
+        params = {k: v for k, v in _parameters(query).items()}
+        request = None
+        try:
+            if service.request_type is not None:
+                if query.payload is None:
+                    raise ValueError(f"{key} needs a {service.request_type} payload")
+                schema = schema_of(query.encoding) if query.encoding is not None else None
+                if schema is not None and schema != service.request_type:
+                    raise ValueError(f"{key} takes {service.request_type}, got {schema}")
+                request = messages.decode(query.payload.to_bytes(), service.request_type)
+            reply = handler(params, request)
+            # Encoding can fail too (e.g. a stamp beyond CDR's int32 seconds).
+            payload = messages.encode(reply, service.reply_type)
+        except ValueError as exc:
+            self.drops.drop("bad_request", f"{key}: {exc}")
+            query.reply_err(str(exc).encode(), encoding=zenoh.Encoding.TEXT_PLAIN)
+            return
+        except Exception as exc:
+            self.log.exception("service %s failed", key)
+            query.reply_err(f"internal error: {exc!r}".encode(), encoding=zenoh.Encoding.TEXT_PLAIN)
+            return
+        query.reply(key, payload, encoding=encoding_for(service.reply_type))
+
+    # ------------------------------------------------------------------ threads
+    def spawn(self, fn: Callable[[], None], name: str) -> threading.Thread:
+        t = threading.Thread(target=fn, name=f"{self.name}-{name}", daemon=True)
+        self._threads.append(t)
+        t.start()
+        return t
+
+    def consume(self, mailbox: Any, handler: Callable[[Any], None], name: str) -> None:
+        """Run ``handler(item)`` on a worker thread for each item taken from ``mailbox``.
+
+        A failing handler is counted (``handler_error``) and logged; the loop goes on.
+        """
+
+        def loop() -> None:
+            while not self._stop.is_set():
+                item = mailbox.get(0.2)
+                if item is None:
+                    continue
+                try:
+                    handler(item)
+                except Exception as exc:
+                    self.drops.drop("handler_error", f"{name}: {exc!r}")
+                    self.log.exception("%s: item not processed", name)
+
+        self.spawn(loop, name)
+
+    def every(self, period_s: float, fn: Callable[[], None], name: str = "timer") -> None:
+        """Call ``fn`` every ``period_s`` until the node stops; errors are logged."""
+
+        def loop() -> None:
+            while not self._stop.wait(period_s):
+                try:
+                    fn()
+                except Exception:
+                    self.log.exception("periodic task %s failed", name)
+
+        self.spawn(loop, name)
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def spin(self) -> None:
+        """Run until SIGINT/SIGTERM or :meth:`stop`, then close cleanly."""
+        def handle(signum: int, _frame: Any) -> None:
+            self.log.info("received %s, stopping", signal.Signals(signum).name)
+            self._stop.set()
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, handle)
+            signal.signal(signal.SIGTERM, handle)
+        self.announce()
+        while not self._stop.wait(0.2):
+            pass
+        self.close()
+
+    def announce(self) -> None:
+        """Declare the liveliness token: the node is set up and serving.
+
+        Called by :meth:`spin`, i.e. after the subclass has declared everything, so a
+        peer that waits for the token never queries a half-built node.
+        """
+        if self._token is None:
+            key = keys.liveliness_key(self.ns, self.name)
+            self._token = self.session.liveliness().declare_token(key)
+            self.log.info("running as %s", key)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                pass
+        self.session.close()
+        if self.drops.counts:
+            self.log.info("dropped inputs: %s", dict(self.drops.counts))
+
+
+def _is_matching(entity: Any) -> bool:
+    """``entity.matching_status.matching``: a MatchingStatus at run time, whatever the stubs say."""
+    return bool(entity.matching_status.matching)
+
+
+def _parameters(query: Any) -> dict[str, str]:
+    text = str(query.parameters)
+    out: dict[str, str] = {}
+    for part in text.split(";") if text else []:
+        if not part:
+            continue
+        k, _, v = part.partition("=")
+        out[k] = v
+    return out
+
+
+def call(
+    session: zenoh.Session,
+    ns: str,
+    service: keys.Service,
+    params: Mapping[str, Any] | None = None,
+    request: Any = None,
+    timeout_s: float = 10.0,
+) -> Any:
+    """Query ``service`` once and return the decoded reply message.
+
+    Raises :class:`ServiceError` on an error reply, no reply within ``timeout_s``, or a
+    reply that does not decode.
+    """
+    selector = service.key(ns)
+    if params:
+        selector += "?" + ";".join(f"{k}={v}" for k, v in params.items())
+    kwargs: dict[str, Any] = {"timeout": timeout_s}
+    if service.request_type is not None:
+        if request is None:
+            raise TypeError(f"{selector} needs a {service.request_type} request")
+        kwargs["payload"] = messages.encode(request, service.request_type)
+        kwargs["encoding"] = encoding_for(service.request_type)
+    for reply in session.get(selector, **kwargs):
+        if reply.ok is not None:
+            try:
+                return messages.decode(reply.ok.payload.to_bytes(), service.reply_type)
+            except messages.MessageError as exc:
+                raise ServiceError(f"{selector}: {exc}") from exc
+        err = reply.err
+        raise ServiceError(f"{selector}: {err.payload.to_string() if err is not None else 'error'}")
+    raise ServiceError(f"{selector}: no reply (no node serves it, or none answered within {timeout_s} s)")
+
+
+def wait_for_service(session: zenoh.Session, ns: str, service: keys.Service,
+                     timeout_s: float = 10.0) -> None:
+    """Block until some queryable serves ``service`` (a querier's matching status)."""
+    querier = session.declare_querier(service.key(ns))
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not _is_matching(querier):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{service.key(ns)} not served after {timeout_s} s")
+            time.sleep(0.01)
+    finally:
+        querier.undeclare()
+
+
+def wait_for_nodes(session: zenoh.Session, ns: str, names: list[str], timeout_s: float = 20.0) -> None:
+    """Block until every named node's liveliness token is present (no sleeps)."""
+    wanted = {keys.liveliness_key(ns, n) for n in names}
+    seen: set[str] = set()
+    done = threading.Event()
+    lock = threading.Lock()
+
+    def on_token(sample: Any) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            with lock:
+                seen.add(str(sample.key_expr))
+                if wanted <= seen:
+                    done.set()
+
+    sub = session.liveliness().declare_subscriber(keys.liveliness_pattern(ns), on_token, history=True)
+    try:
+        if not done.wait(timeout_s):
+            raise TimeoutError(f"nodes not alive after {timeout_s} s: {sorted(wanted - seen)}")
+    finally:
+        sub.undeclare()
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free on ``host`` now, so that runs can go side by side."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])

@@ -1,0 +1,160 @@
+"""The node runtime on loopback Zenoh (nodes/runtime.py)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import zenoh
+
+from nodes.runtime import keys, messages
+from nodes.runtime.node import Node, encoding_for, wait_for_nodes, wait_for_service
+
+
+def twist():
+    v = messages.msg_class("geometry_msgs/msg/Vector3")
+    return messages.msg_class("geometry_msgs/msg/Twist")(linear=v(x=0.1, y=0.0, z=0.0),
+                                                         angular=v(x=0.0, y=0.0, z=0.2))
+
+
+def grid_msg(value: int = 0, t: float = 100.0):
+    return messages.occupancy_grid(np.full((2, 3), value, np.int8), 0.1, (0.0, 0.0, 0.0), t)
+
+
+@pytest.fixture
+def node(router, stack):
+    n = Node("tester", stack)
+    n.announce()
+    yield n
+    n.close()
+
+
+def test_liveliness_token_is_declared(node, client):
+    wait_for_nodes(client, "t", ["tester"], timeout_s=10)
+
+
+def test_publishing_or_subscribing_the_wrong_type_is_refused(node):
+    pub = node.publisher(keys.MAP)
+    with pytest.raises(TypeError, match="refusing"):
+        pub.put(twist())
+    with pytest.raises(TypeError, match="carries nav_msgs/msg/OccupancyGrid"):
+        node.subscribe(keys.MAP, lambda m: None, msgtype="geometry_msgs/msg/Twist")
+
+
+def test_bad_samples_are_counted_and_dropped_good_ones_delivered(node, client):
+    got: list = []
+    done = threading.Event()
+
+    def on_map(msg):
+        got.append(msg)
+        done.set()
+
+    node.subscribe(keys.MAP, on_map)
+    key = keys.MAP.key("t")
+    pub = client.declare_publisher(key)
+    # Wait until the subscriber is matched, rather than sleeping.
+    deadline = threading.Event()
+    for _ in range(100):
+        if pub.matching_status.matching:
+            break
+        deadline.wait(0.05)
+    client.put(key, b"\x00\x01\x00\x00garbage", encoding=encoding_for(keys.MAP.msgtype))
+    client.put(key, messages.encode(twist(), "geometry_msgs/msg/Twist"),
+               encoding=encoding_for("geometry_msgs/msg/Twist"))
+    client.put(key, messages.encode(grid_msg(100), keys.MAP.msgtype),
+               encoding=encoding_for(keys.MAP.msgtype))
+    assert done.wait(10)
+    assert messages.grid_of(got[0])[0].max() == 100
+    assert node.drops.counts["malformed"] == 1
+    assert node.drops.counts["wrong_type"] == 1
+    pub.undeclare()
+
+
+def test_a_failing_handler_is_counted_not_fatal(node, client):
+    calls = threading.Event()
+
+    def broken(_msg):
+        calls.set()
+        raise RuntimeError("boom")
+
+    node.subscribe(keys.MAP, broken)
+    pub = node.publisher(keys.MAP)
+    for _ in range(100):
+        if pub.matching():
+            break
+        threading.Event().wait(0.05)
+    pub.put(grid_msg())
+    assert calls.wait(10)
+    for _ in range(100):
+        if node.drops.counts["handler_error"]:
+            break
+        threading.Event().wait(0.02)
+    assert node.drops.counts["handler_error"] == 1
+
+
+def test_late_joiner_gets_the_last_latched_map(router, stack, node):
+    pub = node.publisher(keys.MAP, latched=True)
+    pub.put(grid_msg(7, t=1.0))
+    pub.put(grid_msg(42, t=2.0))
+    late = Node("late", stack)
+    try:
+        got: list = []
+        done = threading.Event()
+
+        def on_map(msg):
+            got.append(msg)
+            done.set()
+
+        late.subscribe(keys.MAP, on_map, latched=True)
+        assert done.wait(10)
+        assert messages.grid_of(got[0])[0][0, 0] == 42
+    finally:
+        late.close()
+
+
+def test_plain_zenoh_client_can_get_the_latched_map(node, client):
+    pub = node.publisher(keys.MAP, latched=True)
+    pub.put(grid_msg(9))
+    # Synchronise on the queryable reaching the client through the router.
+    querier = client.declare_querier(keys.MAP.key("t"))
+    for _ in range(200):
+        if querier.matching_status.matching:
+            break
+        threading.Event().wait(0.02)
+    querier.undeclare()
+    replies = list(client.get(keys.MAP.key("t"), timeout=5))
+    assert replies and replies[0].ok is not None
+    sample = replies[0].ok
+    assert str(sample.encoding) == "application/cdr;nav_msgs/msg/OccupancyGrid"
+    assert messages.decode(sample.payload.to_bytes(), keys.MAP.msgtype).data[0] == 9
+
+
+def test_service_errors_are_replied_not_raised(node, client):
+    from nodes.runtime.node import ServiceError, call
+
+    def handler(params, _req):
+        if "boom" in params:
+            raise ValueError("bad parameter boom")
+        return grid_msg(int(params.get("v", "0")))
+
+    node.serve(keys.MAP_PREDICT, handler)
+    wait_for_service(client, "t", keys.MAP_PREDICT)
+    msg = call(client, "t", keys.MAP_PREDICT, {"v": 5})
+    assert msg.data[0] == 5
+    with pytest.raises(ServiceError, match="bad parameter boom"):
+        call(client, "t", keys.MAP_PREDICT, {"boom": 1})
+    assert isinstance(client, zenoh.Session)
+
+
+def test_a_reply_that_cannot_be_encoded_is_an_error_not_a_dead_service(node, client):
+    from nodes.runtime.node import ServiceError, call
+
+    def handler(params, _req):
+        return grid_msg(t=float(params["t"]))  # a stamp beyond int32 seconds won't encode
+
+    node.serve(keys.MAP_PREDICT, handler)
+    wait_for_service(client, "t", keys.MAP_PREDICT)
+    with pytest.raises(ServiceError):
+        call(client, "t", keys.MAP_PREDICT, {"t": "1e10"})
+    assert call(client, "t", keys.MAP_PREDICT, {"t": "5"}).header.stamp.sec == 5
