@@ -51,11 +51,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_map_import(args: argparse.Namespace) -> int:
     from fremen import mapio
     from fremen.grid import FremenGrid
-    from nodes.map_server import parse_time
+    from nodes.runtime.timebase import parse_time
 
     cells, meta = mapio.load_map_yaml(args.map_yaml)
     grid = FremenGrid(cells.shape, meta.resolution_m, meta.origin, order=args.order)
-    t = parse_time(args.time) if args.time else _now()
+    t = parse_time(args.time, args.utc_offset_s) if args.time else _now()
     grid.integrate(cells, t)
     grid.save(args.out)
     print(f"imported {args.map_yaml} ({cells.shape[1]}x{cells.shape[0]} cells, "
@@ -72,10 +72,10 @@ def _now() -> float:
 def cmd_map_predict(args: argparse.Namespace) -> int:
     from fremen import mapio
     from fremen.grid import FremenGrid
-    from nodes.map_server import parse_time
+    from nodes.runtime.timebase import parse_time
 
     grid = FremenGrid.load(args.grid)
-    t = parse_time(args.at)
+    t = parse_time(args.at, args.utc_offset_s)
     p = grid.predict(t, order=args.order, model=args.model)
     out = Path(args.out)
     if out.suffix.lower() == ".png":
@@ -95,10 +95,10 @@ def cmd_map_predict(args: argparse.Namespace) -> int:
 def cmd_map_from_sim(args: argparse.Namespace) -> int:
     from drivers.sim.world import default_config_path, load_world
     from fremen import mapio
-    from nodes.map_server import parse_time
+    from nodes.runtime.timebase import parse_time
 
     world = load_world(args.world or default_config_path())
-    t = parse_time(args.at) if args.at else world.start_time_s
+    t = parse_time(args.at, world.utc_offset_s) if args.at else world.start_time_s
     origin, shape = world.grid_geometry(args.resolution, margin_m=args.margin)
     cells = world.rasterise(t, args.resolution, origin, shape)
     # free_thresh 0.196 keeps the outside of the building (unknown) unknown on reload.
@@ -214,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--out", required=True)
     imp.add_argument("--time", help="the map's time (ISO 8601 or Unix s); default now")
     imp.add_argument("--order", type=int, default=2)
+    imp.add_argument("--utc-offset-s", type=float, default=0.0,
+                     help="the robot's time zone, east of UTC, for a naive --time")
     imp.set_defaults(func=cmd_map_import)
     pr = mp.add_parser("predict", help="write the map predicted for a time")
     pr.add_argument("grid")
@@ -222,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--model", choices=["fremen", "averaged", "static"], default="fremen")
     pr.add_argument("--order", type=int, default=None)
     pr.add_argument("--mode", choices=["trinary", "scale", "raw"], default="trinary")
+    pr.add_argument("--utc-offset-s", type=float, default=0.0,
+                    help="the robot's time zone, east of UTC, for a naive --at")
     pr.set_defaults(func=cmd_map_predict)
     fs = mp.add_parser("from-sim", help="rasterise the simulated world's ground truth "
                        "into a map_server PGM+YAML (a seed map for simulation)")

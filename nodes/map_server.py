@@ -10,19 +10,19 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from fremen import mapio
 from fremen.gate import GateConfig, IntegrationResult, MapGate
 from fremen.grid import DEFAULT_PERIODS_S, FremenGrid, GridMismatchError, ObservationError
+from fremen.query import Model, parse_predict
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
 from nodes.runtime.node import Node
+from nodes.runtime.timebase import parse_time
 
 
 @dataclass(frozen=True)
@@ -65,21 +65,7 @@ class MapServerConfig:
             raise ValueError("order must be >= 0")
 
 
-def parse_time(text: str) -> float:
-    """Unix seconds from "now", a number or an ISO 8601 time (naive means local time)."""
-    if text.strip().lower() == "now":
-        return time.time()
-    try:
-        return float(text)
-    except ValueError:
-        pass
-    try:
-        return datetime.fromisoformat(text).timestamp()
-    except ValueError as exc:
-        raise ValueError(f"bad time {text!r}: use Unix seconds or ISO 8601") from exc
-
-
-def open_grid(cfg: MapServerConfig, now_s: float) -> tuple[FremenGrid, str]:
+def open_grid(cfg: MapServerConfig, now_s: float, utc_offset_s: float) -> tuple[FremenGrid, str]:
     """Load, seed or create the grid, returning it and a note of what was done."""
     path = Path(cfg.grid_path)
     if path.exists():
@@ -88,7 +74,7 @@ def open_grid(cfg: MapServerConfig, now_s: float) -> tuple[FremenGrid, str]:
         cells, meta = mapio.load_map_yaml(cfg.seed_map_yaml)
         grid = FremenGrid(cells.shape, meta.resolution_m, meta.origin, cfg.periods_s, cfg.order,
                           cfg.persistence)
-        t = parse_time(cfg.seed_time) if cfg.seed_time else now_s
+        t = parse_time(cfg.seed_time, utc_offset_s) if cfg.seed_time else now_s
         grid.integrate(cells, t)
         grid.save(path)
         return grid, f"seeded {path} from {cfg.seed_map_yaml}"
@@ -101,16 +87,13 @@ def open_grid(cfg: MapServerConfig, now_s: float) -> tuple[FremenGrid, str]:
     return grid, f"created an empty {cfg.shape_hw} grid"
 
 
-Model = Literal["fremen", "averaged", "static"]
-
-
 class MapServer(Node):
     def __init__(self, stack: StackConfig, cfg: MapServerConfig, name: str = "map_server") -> None:
         super().__init__(name, stack)
         if stack.use_sim_time and cfg.seed_map_yaml and not cfg.seed_time:
             raise ValueError(f"{stack.source}: nodes.{name}.seed_time is required with use_sim_time")
         self.cfg = cfg
-        self.grid, note = open_grid(cfg, self.now())
+        self.grid, note = open_grid(cfg, self.now(), stack.utc_offset_s)
         self.log.info("%s (%d maps, %d tracked cells)", note, self.grid.maps_integrated,
                       self.grid.tracked_cells)
         hyp = cfg.hypothesis_dir or f"{cfg.grid_path}.hypotheses"
@@ -143,33 +126,10 @@ class MapServer(Node):
 
     # ------------------------------------------------------------------ services
     def on_predict(self, params: Mapping[str, str], _request: Any) -> Any:
-        unknown = set(params) - {"t", "model", "order"}
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {sorted(unknown)}: use t, model, order")
-        text = params.get("t", "").strip()
-        if text.lower() in ("", "now"):
-            # "Now" is the robot's clock: {ns}/clock under use_sim_time.
-            if not self.clock_ready:
-                raise ValueError("no sim clock heard yet: give t explicitly")
-            t = self.now()
-        else:
-            t = parse_time(text)
-        if not (math.isfinite(t) and -(2**31) <= t < 2**31):
-            raise ValueError(f"t must be a finite Unix time within int32 seconds, got {text!r}")
-        model = params.get("model", "fremen")
-        if model not in ("fremen", "averaged", "static"):
-            raise ValueError(f"model must be fremen, averaged or static, got {model!r}")
-        order = None
-        if params.get("order"):
-            try:
-                order = int(params["order"])
-            except ValueError as exc:
-                raise ValueError(f"order must be an integer, got {params['order']!r}") from exc
-            if order < 0:
-                raise ValueError("order must be >= 0")
+        q = parse_predict(params, self.now() if self.clock_ready else None, self.parse_time)
         if self.grid.maps_integrated == 0:
             raise ValueError("the grid holds no map yet")
-        return self.prediction_msg(t, model, order)  # type: ignore[arg-type]
+        return self.prediction_msg(q.t_s, q.model, q.order)
 
     def integrate(self, msg: Any) -> IntegrationResult:
         try:

@@ -79,7 +79,7 @@ class SimNode(Node):
         world_cfg = load_config(cfg.world_path)
         start = (parse_start(cfg.start_time, world_cfg.world.utc_offset_s)
                  if cfg.start_time else None)
-        self.robot = SimulatedRobot(
+        self.sim = SimulatedRobot(
             world_cfg,
             start_time_s=start,
             seed=cfg.seed,
@@ -94,23 +94,23 @@ class SimNode(Node):
         self.clock_cls = messages.msg_class("rosgraph_msgs/msg/Clock")
         self.pose_cls = messages.msg_class("geometry_msgs/msg/PoseStamped")
         self.idle_since: float | None = None
-        self.next_drop_t = (self.robot.t_s + cfg.laser_drop_period_s
+        self.next_drop_t = (self.sim.t_s + cfg.laser_drop_period_s
                             if cfg.laser_drop_period_s > 0 else None)
         self.warps = 0
         self.log.info("socketcand on 127.0.0.1:%d (%s), SCIP on 127.0.0.1:%d, rtf %.1f",
-                      self.robot.can.port if self.robot.can else 0, cfg.can_channel,
-                      self.robot.laser.port if self.robot.laser else 0, cfg.real_time_factor)
+                      self.sim.can.port if self.sim.can else 0, cfg.can_channel,
+                      self.sim.laser.port if self.sim.laser else 0, cfg.real_time_factor)
         self.spawn(self.loop, "physics")
 
     def publish(self) -> None:
-        t = self.robot.t_s
+        t = self.sim.t_s
         self.clock_pub.put(self.clock_cls(clock=messages.stamp(t)))
-        p = self.robot.base.state.pose
+        p = self.sim.base.state.pose
         self.gt_pub.put(self.pose_cls(header=messages.header(t, "map"),
                                       pose=messages.pose(p.x_m, p.y_m, p.yaw_rad)))
 
     def maybe_warp(self) -> float:
-        cfg, r = self.cfg, self.robot
+        cfg, r = self.cfg, self.sim
         if cfg.warp_when_docked_s <= 0:
             return 0.0
         if not r.docked_idle():
@@ -126,7 +126,7 @@ class SimNode(Node):
         return 0.0
 
     def loop(self) -> None:
-        cfg, r = self.cfg, self.robot
+        cfg, r = self.cfg, self.sim
         wall0, sim0 = time.monotonic(), r.t_s
         report_at = wall0 + 10.0
         report_sim, report_wall = r.t_s, wall0
@@ -152,7 +152,7 @@ class SimNode(Node):
 
     def close(self) -> None:
         super().close()
-        self.robot.close()
+        self.sim.close()
 
 
 def run(stack: StackConfig, name: str = "sim") -> None:

@@ -193,9 +193,21 @@ LAUNCHER_KEYS = ("enabled", "command")
 
 @dataclass(frozen=True)
 class StackConfig:
-    """The top level of a stack config file."""
+    """The top level of a stack config file.
+
+    Attributes:
+        namespace: the robot's key prefix, ``{ns}``.
+        robot: the robot description file (``configs/robots/*.yaml``); None: the
+            SCITOS-G5 description shipped with the stack.
+        utc_offset_s: the robot's (the world's) time zone, east of UTC. A naive ISO 8601
+            time anywhere in the config, in a query or on the command line means this
+            zone, in every node.
+        use_sim_time: nodes run on ``{ns}/clock``.
+    """
 
     namespace: str = "robot"
+    robot: str | None = None
+    utc_offset_s: float = 0.0
     use_sim_time: bool = False
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
@@ -204,6 +216,8 @@ class StackConfig:
 
     def __post_init__(self) -> None:
         ns = self.namespace
+        if not (-14 * 3600 <= self.utc_offset_s <= 14 * 3600):
+            raise ValueError(f"utc_offset_s {self.utc_offset_s} is not a time zone offset")
         if not ns or ns != ns.strip("/") or any(c in ns for c in "*$?#@ ") or "//" in ns:
             raise ValueError(f"namespace {ns!r} is not a valid Zenoh key prefix")
 

@@ -25,6 +25,7 @@ import zenoh
 from nodes.runtime import registry
 from nodes.runtime.config import StackConfig, load_stack
 from nodes.runtime.node import open_router
+from nodes.runtime.robot import load_robot
 
 log = logging.getLogger("fremen_nav.launcher")
 
@@ -66,6 +67,7 @@ class Launcher:
         self.config_path = str(config_path)
         self.stack = load_stack(config_path)
         # Fail at start-up, not in a child, on a bad node section: validate them all.
+        load_robot(self.stack.robot)
         self.children: list[Child] = []
         for name in self.stack.nodes:
             entry = self.stack.node_entry(name)

@@ -22,6 +22,8 @@ import zenoh
 
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig
+from nodes.runtime.robot import RobotDescription, load_robot
+from nodes.runtime.timebase import parse_time
 
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -141,6 +143,8 @@ class Node:
         self.name = name
         self.stack = stack
         self.ns = stack.namespace
+        #: The robot description every node shares (footprint, laser mount, limits, dock).
+        self.robot: RobotDescription = load_robot(stack.robot)
         self.log = logging.getLogger(f"fremen_nav.{name}")
         self.drops = DropCounter(self.log)
         self._stop = threading.Event()
@@ -175,6 +179,13 @@ class Node:
         if self.stack.use_sim_time:
             return self._sim_time if self._sim_time is not None else 0.0
         return time.time()
+
+    def parse_time(self, text: str) -> float:
+        """Unix seconds of a time in a query or config: ``now`` (the node's clock), a
+        number, or ISO 8601 (naive: the stack's ``utc_offset_s``)."""
+        if text.strip().lower() == "now":
+            return self.now()
+        return parse_time(text, self.stack.utc_offset_s)
 
     # ------------------------------------------------------------------ pub/sub
     def publisher(self, topic: keys.Topic, *, latched: bool = False) -> TypedPublisher:
