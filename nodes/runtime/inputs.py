@@ -8,6 +8,7 @@ the odometry at its stamp, and the conversions from ROS messages to the cores' t
 from __future__ import annotations
 
 import bisect
+import collections
 import math
 import threading
 from dataclasses import dataclass
@@ -24,26 +25,39 @@ MAP_FRAMES = ("", "map")
 
 
 class Mailbox(Generic[T]):
-    """A one-slot queue: ``put`` replaces an item not yet taken (newest wins)."""
+    """A bounded queue for one input. With ``capacity`` 1 (the default) ``put`` replaces
+    an item not yet taken (newest wins); otherwise items queue in order and ``put``
+    refuses one beyond ``capacity``."""
 
-    def __init__(self) -> None:
+    def __init__(self, capacity: int = 1) -> None:
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self.capacity = capacity
         self._cond = threading.Condition()
-        self._item: T | None = None
+        self._items: collections.deque[T] = collections.deque()
         self.replaced = 0
 
-    def put(self, item: T) -> None:
+    def put(self, item: T) -> bool:
+        """Add ``item``; False when a queue of capacity > 1 is full (the item is dropped)."""
         with self._cond:
-            if self._item is not None:
+            if len(self._items) >= self.capacity:
+                if self.capacity > 1:
+                    return False
+                self._items.popleft()
                 self.replaced += 1
-            self._item = item
+            self._items.append(item)
             self._cond.notify()
+            return True
 
     def get(self, timeout_s: float) -> T | None:
         with self._cond:
-            if self._item is None:
+            if not self._items:
                 self._cond.wait(timeout_s)
-            item, self._item = self._item, None
-            return item
+            return self._items.popleft() if self._items else None
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._items)
 
 
 @dataclass(frozen=True)

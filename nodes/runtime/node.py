@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import math
 import queue
 import signal
 import threading
@@ -22,6 +23,7 @@ import zenoh
 
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig
+from nodes.runtime.inputs import Mailbox
 from nodes.runtime.robot import RobotDescription, load_robot
 from nodes.runtime.timebase import parse_time
 
@@ -152,6 +154,7 @@ class Node:
         self._declared: list[Any] = []
         self.session = zenoh.open(zenoh_config(stack.zenoh))
         self._sim_time: float | None = None
+        self._tick = threading.Condition()
         if stack.use_sim_time:
             self.subscribe(keys.CLOCK, self._on_clock)
         self._token: Any = None
@@ -159,7 +162,9 @@ class Node:
     # ------------------------------------------------------------------ time
     def _on_clock(self, msg: Any) -> None:
         first = self._sim_time is None
-        self._sim_time = messages.stamp_to_s(msg.clock)
+        with self._tick:
+            self._sim_time = messages.stamp_to_s(msg.clock)
+            self._tick.notify_all()
         if first:
             try:
                 self.on_clock_ready()
@@ -329,7 +334,9 @@ class Node:
         self.spawn(loop, name)
 
     def every(self, period_s: float, fn: Callable[[], None], name: str = "timer") -> None:
-        """Call ``fn`` every ``period_s`` until the node stops; errors are logged."""
+        """Call ``fn`` every ``period_s`` of *wall* time until the node stops; errors are
+        logged. For housekeeping that must run even when the robot's clock stands still;
+        behaviour on the robot's clock uses :meth:`timer`."""
 
         def loop() -> None:
             while not self._stop.wait(period_s):
@@ -339,6 +346,76 @@ class Node:
                     self.log.exception("periodic task %s failed", name)
 
         self.spawn(loop, name)
+
+    def timer(self, period_s: float, fn: Callable[[float], None], name: str = "timer") -> None:
+        """Call ``fn(now_s)`` every ``period_s`` of the node's clock (sim time under
+        ``use_sim_time``, else wall time), on a worker thread of its own.
+
+        Under sim time the timer waits for ``{ns}/clock`` to advance, so its rate holds at
+        any real-time factor (bounded by how often the clock is published). A clock that
+        jumps back (a replay restarting, a sim reset) restarts the schedule; one that jumps
+        ahead (a warp) fires once, not once per missed period. A failing ``fn`` is counted
+        (``handler_error``) and logged; the timer goes on.
+        """
+        if not (period_s > 0 and math.isfinite(period_s)):
+            raise ValueError(f"timer {name}: period_s must be positive, got {period_s}")
+
+        def loop() -> None:
+            next_t: float | None = None
+            while not self._stop.is_set():
+                if not self.clock_ready:
+                    self._wait_tick(0.1)
+                    continue
+                now = self.now()
+                if next_t is None or now < next_t - 10 * period_s or now >= next_t + period_s:
+                    next_t = now  # first tick, a jump back, or a jump ahead: fire now
+                if now < next_t:
+                    self._wait_tick(min(next_t - now, 0.1))
+                    continue
+                next_t += period_s
+                try:
+                    fn(now)
+                except Exception as exc:
+                    self.drops.drop("handler_error", f"timer {name}: {exc!r}")
+                    self.log.exception("timer %s failed", name)
+
+        self.spawn(loop, name)
+
+    def _wait_tick(self, timeout_s: float) -> None:
+        """Wait for the node's clock to advance: a ``{ns}/clock`` sample, or wall time."""
+        if self.stack.use_sim_time:
+            with self._tick:
+                self._tick.wait(timeout_s)
+        else:
+            self._stop.wait(timeout_s)
+
+    def inbox(
+        self,
+        topic: keys.Topic,
+        handler: Callable[[Any], None],
+        *,
+        latest: bool = True,
+        maxsize: int = 256,
+        latched: bool = False,
+        name: str | None = None,
+    ) -> Mailbox[Any]:
+        """Subscribe ``topic`` and handle its messages on a worker thread of their own.
+
+        With ``latest`` the inbox holds one message and a newer one replaces it (a scan a
+        node has fallen behind on is worth less than the next); otherwise messages queue
+        in order, up to ``maxsize``, and an overflow is counted (``overflow``) and
+        dropped. Decoding, type checks and handler errors are counted as for
+        :meth:`subscribe`. Returns the mailbox, whose ``replaced`` counts skipped messages.
+        """
+        box: Mailbox[Any] = Mailbox(capacity=1 if latest else maxsize)
+
+        def put(msg: Any) -> None:
+            if not box.put(msg):
+                self.drops.drop("overflow", f"{topic.key(self.ns)}: inbox full")
+
+        self.subscribe(topic, put, latched=latched)
+        self.consume(box, handler, name or f"inbox-{topic.suffix}")
+        return box
 
     # ------------------------------------------------------------------ life cycle
     @property

@@ -158,3 +158,68 @@ def test_a_reply_that_cannot_be_encoded_is_an_error_not_a_dead_service(node, cli
     with pytest.raises(ServiceError):
         call(client, "t", keys.MAP_PREDICT, {"t": "1e10"})
     assert call(client, "t", keys.MAP_PREDICT, {"t": "5"}).header.stamp.sec == 5
+
+
+def _clock(t: float):
+    return messages.msg_class("rosgraph_msgs/msg/Clock")(clock=messages.stamp(t))
+
+
+def test_timer_runs_on_sim_time_once_per_period_and_survives_jumps(router, stack):
+    import dataclasses
+
+    from tests.helpers import wait_until
+
+    sim = Node("simtimer", dataclasses.replace(stack, use_sim_time=True))
+    fired: list[float] = []
+
+    def tick(now: float) -> None:
+        fired.append(now)
+        if len(fired) == 2:
+            raise RuntimeError("a failing tick must not stop the timer")
+
+    sim.timer(1.0, tick, "tick")
+    pub = Node("clock", stack)
+    clock = pub.publisher(keys.CLOCK)
+    try:
+        wait_until(clock.matching, what="the clock subscriber")
+        # 0.25 s steps of sim time: the timer fires at 100, 101, 102 and 103.
+        for i in range(13):
+            clock.put(_clock(100.0 + 0.25 * i))
+            wait_until(lambda: sim.now() == 100.0 + 0.25 * i, what="clock sample")
+        wait_until(lambda: len(fired) >= 4, what="four ticks")
+        assert fired[:4] == [100.0, 101.0, 102.0, 103.0]
+        assert sim.drops.counts["handler_error"] == 1
+        # A warp fires once; a jump back restarts the schedule.
+        clock.put(_clock(500.0))
+        wait_until(lambda: fired[-1] == 500.0, what="tick after the warp")
+        clock.put(_clock(50.0))
+        wait_until(lambda: fired[-1] == 50.0, what="tick after the jump back")
+        assert fired.count(500.0) == 1
+    finally:
+        sim.close()
+        pub.close()
+
+
+def test_inbox_keeps_the_newest_or_queues_in_order(node):
+    from nodes.runtime.inputs import Mailbox
+
+    latest: Mailbox[int] = Mailbox()
+    assert latest.put(1) and latest.put(2)
+    assert latest.replaced == 1 and latest.get(0.0) == 2 and latest.get(0.0) is None
+    queue: Mailbox[int] = Mailbox(capacity=2)
+    assert queue.put(1) and queue.put(2) and not queue.put(3)
+    assert [queue.get(0.0), queue.get(0.0)] == [1, 2]
+
+
+def test_inbox_handles_messages_on_a_worker(node, client):
+    from tests.helpers import wait_until
+
+    got: list = []
+    node.inbox(keys.MAP, got.append, latest=False)
+    pub = client.declare_publisher(keys.MAP.key("t"))
+    wait_until(lambda: pub.matching_status.matching, what="the inbox subscriber")
+    for v in range(5):
+        pub.put(messages.encode(grid_msg(v), keys.MAP.msgtype),
+                encoding=encoding_for(keys.MAP.msgtype))
+    wait_until(lambda: len(got) == 5, what="five maps")
+    assert [int(m.data[0]) for m in got] == [0, 1, 2, 3, 4]
