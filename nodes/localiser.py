@@ -48,12 +48,12 @@ from fremen.localisation.mcl import (
     covariance_from_ros,
     ros_pose_covariance,
 )
+from fremen.localisation.stamped import OdomBuffer, OdomSample
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
 from nodes.runtime.inputs import (
     MAP_FRAMES,
     Mailbox,
-    OdomBuffer,
     geometry_of_grid,
     odom_sample,
     pose_of,
@@ -264,9 +264,9 @@ class LocaliserNode(Node):
             self.drops.drop("no_map", "scan before any map")
             return
         self.odom.wait_for(t, self.cfg.odom_wait_s)
-        odom, why = self.odom.for_scan(t, self.cfg.max_odom_age_s)
-        if odom is None:
-            self.drops.drop(*why)
+        odom = self.odom.for_scan(t, self.cfg.max_odom_age_s)
+        if not isinstance(odom, OdomSample):
+            self.drops.drop(odom.reason, odom.detail)
             return
         if not scan.hit_mask().any():
             # Its measurement is dropped; the odometry still moves the particles.

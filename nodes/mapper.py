@@ -38,6 +38,7 @@ from typing import Any, Literal
 import numpy as np
 
 from fremen.localisation.common import MapGeometry, compose, relative, wrap_angle
+from fremen.localisation.stamped import OdomBuffer, OdomSample, StampedBuffer
 from fremen.mapping import (
     BootstrapConfig,
     BootstrapMapper,
@@ -51,8 +52,6 @@ from nodes.runtime.config import StackConfig
 from nodes.runtime.inputs import (
     MAP_FRAMES,
     Mailbox,
-    OdomBuffer,
-    StampedBuffer,
     geometry_of_grid,
     odom_sample,
     pose_of,
@@ -356,9 +355,9 @@ class MapperNode(Node):
         if self.cfg.mode == "patrol":
             # The localiser publishes the pose of a scan after it has seen the scan.
             self._map_odom.wait_for(t, self.cfg.pose_wait_s)
-        odom, why = self.odom.for_scan(t, self.cfg.max_odom_age_s)
-        if odom is None:
-            self.drops.drop(*why)
+        odom = self.odom.for_scan(t, self.cfg.max_odom_age_s)
+        if not isinstance(odom, OdomSample):
+            self.drops.drop(odom.reason, odom.detail)
             return
         wmax = self.cfg.max_yaw_rate_radps
         if wmax is not None and abs(odom.w_radps) > wmax:

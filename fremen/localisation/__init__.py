@@ -3,7 +3,10 @@
 * :mod:`fremen.localisation.common`: map geometry, laser scans, 2-D pose algebra.
 * :mod:`fremen.localisation.likelihood`: the likelihood field (capped exact EDT), ray casting.
 * :mod:`fremen.localisation.motion`: the odometry motion model.
+* :mod:`fremen.localisation.sensor`: the laser models behind the :class:`SensorModel` seam.
 * :mod:`fremen.localisation.mcl`: the filter.
+* :mod:`fremen.localisation.stamped`: buffers pairing a scan with the odometry at its stamp.
+* :mod:`fremen.localisation.localiser`: the localiser's event logic around the filter.
 """
 
 from fremen.localisation.common import LaserScan, MapGeometry, Pose2, compose, relative, wrap_angle
@@ -18,11 +21,17 @@ from fremen.localisation.mcl import (
     MclConfig,
     MonteCarloLocaliser,
     PoseEstimate,
-    SensorModelConfig,
     covariance_from_ros,
     ros_pose_covariance,
 )
 from fremen.localisation.motion import OdometryMotionConfig, sample_motion_model_odometry
+from fremen.localisation.sensor import (
+    SensorModel,
+    SensorModelConfig,
+    make_sensor_model,
+    register_sensor_model,
+    sensor_model_names,
+)
 
 __all__ = [
     "LaserScan",
@@ -34,14 +43,18 @@ __all__ = [
     "OdometryMotionConfig",
     "Pose2",
     "PoseEstimate",
+    "SensorModel",
     "SensorModelConfig",
     "build_likelihood_field",
     "capped_squared_distance",
     "compose",
     "covariance_from_ros",
     "raycast",
+    "make_sensor_model",
+    "register_sensor_model",
     "relative",
     "ros_pose_covariance",
     "sample_motion_model_odometry",
+    "sensor_model_names",
     "wrap_angle",
 ]

@@ -4,8 +4,9 @@ The filter follows Probabilistic Robotics (PR):
 
 * prediction: ``sample_motion_model_odometry`` (Table 5.6), see
   :mod:`fremen.localisation.motion`;
-* correction: ``likelihood_field_range_finder_model`` (Table 6.3) or the beam model
-  (Table 6.1, ``beam_range_finder_model``), all particles × beams in one array operation;
+* correction: the configured :class:`~fremen.localisation.sensor.SensorModel`, by default
+  ``likelihood_field_range_finder_model`` (Table 6.3), all particles × beams in one array
+  operation;
 * resampling: the low-variance sampler (Table 4.4), only when N_eff < N/2 if selective
   resampling is on; KLD-sampling (Table 8.4) picks the new particle count between
   ``min_particles`` and ``max_particles``; Augmented MCL (Table 8.3) injects uniform
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -31,57 +31,22 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from fremen.localisation.common import FloatArray, LaserScan, wrap_angle
-from fremen.localisation.likelihood import LikelihoodField, endpoint_d2, raycast
+from fremen.localisation.likelihood import LikelihoodField
 from fremen.localisation.motion import OdometryMotionConfig, sample_motion_model_odometry
+from fremen.localisation.sensor import SensorModelConfig, make_sensor_model
 
-SensorModel = Literal["likelihood_field", "beam"]
-Combine = Literal["nav2", "product"]
-
-
-@dataclass(frozen=True)
-class SensorModelConfig:
-    """The laser model (nav2_amcl ``laser_*`` parameters, same defaults).
-
-    Attributes:
-        model: ``"likelihood_field"`` (PR Table 6.3) or ``"beam"`` (PR Table 6.1).
-        z_hit, z_rand: mixture weights of the Gaussian hit term and the uniform term.
-        z_short, z_max: beam model only: unexpected-obstacle and max-range weights.
-        sigma_hit_m: standard deviation of the hit term in metres.
-        lambda_short_per_m: beam model only: rate of the short-reading exponential.
-        max_beams: beams used per update, evenly spaced among the usable ones.
-        combine: how beams combine into a particle's likelihood. ``"nav2"`` is nav2's
-            1 + Σ p³, which is robust to unmodelled obstacles but not a probability;
-            ``"product"`` is PR's Π p, taken in log space and raised to
-            ``product_exponent`` to soften the independence assumption between beams.
-        product_exponent: exponent on the beam product (1 = textbook).
-    """
-
-    model: SensorModel = "likelihood_field"
-    z_hit: float = 0.5
-    z_rand: float = 0.5
-    z_short: float = 0.05
-    z_max: float = 0.05
-    sigma_hit_m: float = 0.2
-    lambda_short_per_m: float = 0.1
-    max_beams: int = 60
-    combine: Combine = "nav2"
-    product_exponent: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.model not in ("likelihood_field", "beam"):
-            raise ValueError(f"model must be 'likelihood_field' or 'beam', got {self.model}")
-        if self.combine not in ("nav2", "product"):
-            raise ValueError(f"combine must be 'nav2' or 'product', got {self.combine}")
-        if not (self.sigma_hit_m > 0 and math.isfinite(self.sigma_hit_m)):
-            raise ValueError("sigma_hit_m must be > 0")
-        if self.max_beams < 1:
-            raise ValueError("max_beams must be >= 1")
-        weights = (self.z_hit, self.z_rand, self.z_short, self.z_max)
-        if any(not (math.isfinite(w) and w >= 0) for w in weights) or self.z_hit + self.z_rand <= 0:
-            raise ValueError("mixture weights must be >= 0 and z_hit + z_rand > 0")
-        if not (self.product_exponent > 0):
-            raise ValueError("product_exponent must be > 0")
-
+__all__ = [
+    "MclConfig",
+    "MonteCarloLocaliser",
+    "PoseEstimate",
+    "SensorModelConfig",
+    "covariance_from_ros",
+    "kld_sample_bound",
+    "low_variance_indices",
+    "ros_pose_covariance",
+    "sample_free_poses",
+    "weighted_mean_cov",
+]
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -282,7 +247,7 @@ class MonteCarloLocaliser:
         self._updates = 0
         self._w_slow = 0.0
         self._w_fast = 0.0
-        self._lut_cache: tuple[int, float, npt.NDArray[np.float64]] | None = None
+        self._sensor = make_sensor_model(config.sensor)
 
     # ------------------------------------------------------------------ state
     @property
@@ -334,7 +299,6 @@ class MonteCarloLocaliser:
         a run threw the pose away; here the next correction simply uses the new field.
         """
         self._field = field_
-        self._lut_cache = None
         # The likelihood scale changes with the map; restart the recovery averages so
         # that the change is not mistaken for a kidnapping.
         self._w_slow = self._w_fast = 0.0
@@ -433,13 +397,10 @@ class MonteCarloLocaliser:
 
     def correct(self, scan: LaserScan) -> bool:
         """Weight the particles by the scan. Returns False if the scan has no usable beam."""
-        ranges, angles = self._select_beams(scan)
-        if ranges.size == 0:
+        scored = self._sensor.log_likelihood(self._field, self._particles, scan)
+        if scored is None:
             return False
-        if self.config.sensor.model == "beam":
-            logp, quality = self._beam_log_likelihood(scan, ranges, angles)
-        else:
-            logp, quality = self._field_log_likelihood(scan, ranges, angles)
+        logp, quality = scored
         prior = self._weights
         # Particles whose likelihood is not finite (e.g. NaN poses) get no weight.
         logp = np.where(np.isfinite(logp), logp, -np.inf)
@@ -575,108 +536,3 @@ class MonteCarloLocaliser:
             n_particles=n,
             n_clusters=int(n_clusters),
         )
-
-    # ------------------------------------------------------------------ sensor models
-    def _select_beams(self, scan: LaserScan) -> tuple[FloatArray, FloatArray]:
-        """Usable beams, thinned evenly to max_beams: (ranges_m, bearings_rad)."""
-        if not scan.usable() or scan.size == 0:
-            return np.zeros(0), np.zeros(0)
-        mask = scan.hit_mask()
-        if self.config.sensor.model == "beam":
-            # The beam model has a term for max-range readings, so it keeps them.
-            mask = mask | scan.no_return_mask()
-        idx = np.flatnonzero(mask)
-        mb = self.config.sensor.max_beams
-        if idx.size > mb:
-            idx = idx[np.unique(np.round(np.linspace(0, idx.size - 1, mb)).astype(np.intp))]
-        ranges = np.minimum(scan.ranges_m[idx], scan.range_max_m)
-        return ranges, scan.angles_rad()[idx]
-
-    def _laser_in_grid(self, scan: LaserScan) -> tuple[FloatArray, FloatArray, FloatArray]:
-        geo = self._field.geometry
-        g = geo.to_grid_frame(self._particles)
-        lx, ly, lyaw = scan.laser_pose
-        c, s = np.cos(g[:, 2]), np.sin(g[:, 2])
-        inv = 1.0 / geo.resolution_m
-        gx = g[:, 0] + (c * lx - s * ly) * inv
-        gy = g[:, 1] + (s * lx + c * ly) * inv
-        return gx, gy, g[:, 2] + lyaw
-
-    def _field_lut(self, range_max_m: float) -> npt.NDArray[np.float64]:
-        """Per squared cell distance 0..K²: pz³ (nav2 combine) or log pz (product).
-
-        pz = z_hit·exp(−d²/2σ²) + z_rand/range_max, nav2's unnormalised Gaussian.
-        """
-        k = self._field.max_cells
-        if (
-            self._lut_cache is not None
-            and self._lut_cache[0] == k
-            and self._lut_cache[1] == range_max_m
-        ):
-            return self._lut_cache[2]
-        sc = self.config.sensor
-        res = self._field.geometry.resolution_m
-        d2_m = np.arange(k * k + 1, dtype=np.float64) * res * res
-        pz = sc.z_hit * np.exp(-d2_m / (2.0 * sc.sigma_hit_m**2)) + sc.z_rand / range_max_m
-        lut = pz**3 if sc.combine == "nav2" else np.log(np.maximum(pz, 1e-300))
-        self._lut_cache = (k, range_max_m, lut)
-        return lut
-
-    def _combine_terms(self, terms: npt.NDArray[np.floating]) -> tuple[FloatArray, FloatArray]:
-        """(log-likelihood, measurement quality for Augmented MCL) from per-beam terms.
-
-        ``terms`` are pz³ for the nav2 combination and log pz for the product. The
-        quality is nav2's 1 + Σ pz³, or the per-beam geometric mean of pz for the product
-        (the product itself underflows and scales with the beam count).
-        """
-        sc = self.config.sensor
-        s = np.asarray(np.sum(terms, axis=1, dtype=np.float64), dtype=np.float64)
-        if sc.combine == "nav2":
-            total = 1.0 + s
-            return np.log(total), total
-        return sc.product_exponent * s, np.asarray(np.exp(s / terms.shape[1]), dtype=np.float64)
-
-    def _field_log_likelihood(
-        self, scan: LaserScan, ranges: FloatArray, angles: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        gx, gy, gyaw = self._laser_in_grid(scan)
-        r_cells = ranges / self._field.geometry.resolution_m
-        # cos(θ + a) = cos θ cos a − sin θ sin a: N + B trig calls instead of N·B, and
-        # float32 halves the memory traffic of the N × B arrays.
-        bx = (r_cells * np.cos(angles)).astype(np.float32)[None, :]
-        by = (r_cells * np.sin(angles)).astype(np.float32)[None, :]
-        c = np.cos(gyaw).astype(np.float32)[:, None]
-        s = np.sin(gyaw).astype(np.float32)[:, None]
-        ex = c * bx
-        ex -= s * by
-        ex += gx.astype(np.float32)[:, None]
-        ey = s * bx
-        ey += c * by
-        ey += gy.astype(np.float32)[:, None]
-        d2 = endpoint_d2(self._field, ex, ey)
-        return self._combine_terms(self._field_lut(scan.range_max_m)[d2])
-
-    def _beam_log_likelihood(
-        self, scan: LaserScan, ranges: FloatArray, angles: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        gx, gy, gyaw = self._laser_in_grid(scan)
-        sc = self.config.sensor
-        rmax = scan.range_max_m
-        origins = np.stack(
-            [
-                np.broadcast_to(gx[:, None], (gx.size, ranges.size)),
-                np.broadcast_to(gy[:, None], (gy.size, ranges.size)),
-            ],
-            axis=-1,
-        )
-        expected = raycast(self._field, origins, gyaw[:, None] + angles[None, :], rmax)
-        z = ranges[None, :]
-        pz = sc.z_hit * np.exp(-((z - expected) ** 2) / (2.0 * sc.sigma_hit_m**2))
-        short = z < expected
-        pz = pz + np.where(
-            short, sc.z_short * sc.lambda_short_per_m * np.exp(-sc.lambda_short_per_m * z), 0.0
-        )
-        at_max = z >= rmax
-        pz = pz + np.where(at_max, sc.z_max, sc.z_rand / rmax)
-        terms = pz**3 if sc.combine == "nav2" else np.log(np.maximum(pz, 1e-300))
-        return self._combine_terms(terms)
