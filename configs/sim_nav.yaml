@@ -66,7 +66,6 @@ nodes:
     initial_pose: [0.55, 9.75, 0.0]     # the dock (configs/office.yaml), where the sim starts
     initial_std: [0.1, 0.1, 0.05]
     global_localisation: false
-    laser_pose: [0.15, 0.0, 0.0]        # the UST-10LX's mount in office.yaml
     pose_period_s: 0.1
     particles_period_s: 1.0
     mcl:
@@ -84,7 +83,6 @@ nodes:
 
   mapper:
     mode: patrol
-    laser_pose: [0.15, 0.0, 0.0]
     insert_min_d_m: 0.1
     insert_min_a_rad: 0.1
     max_usable_range_m: 5.0             # far grazing beams smear walls by a cell

@@ -31,11 +31,9 @@ nodes:
 
   localiser:
     initial_pose: [0.55, 9.75, 0.0]     # on the dock
-    laser_pose: [0.15, 0.0, 0.0]
 
   mapper:
     mode: patrol
-    laser_pose: [0.15, 0.0, 0.0]
     max_usable_range_m: 5.0             # far grazing beams smear walls and cross them
 
   planner:

@@ -17,6 +17,7 @@ from fremen.localisation.likelihood import (
     capped_squared_distance,
     raycast,
 )
+from fremen.localisation.localiser import Localiser, LocaliserConfig
 from fremen.localisation.mcl import (
     MclConfig,
     MonteCarloLocaliser,
@@ -37,6 +38,8 @@ __all__ = [
     "LaserScan",
     "LikelihoodField",
     "LikelihoodFieldConfig",
+    "Localiser",
+    "LocaliserConfig",
     "MapGeometry",
     "MclConfig",
     "MonteCarloLocaliser",

@@ -255,6 +255,11 @@ class MonteCarloLocaliser:
         return self._field
 
     @property
+    def n_particles(self) -> int:
+        """The current particle count (0 before initialisation)."""
+        return int(self._particles.shape[0])
+
+    @property
     def particles(self) -> FloatArray:
         """(N, 3) particle poses (x_m, y_m, yaw_rad) in the map frame (a copy)."""
         return self._particles.copy()

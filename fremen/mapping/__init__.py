@@ -2,9 +2,12 @@
 
 * :mod:`fremen.mapping.occupancy`: patrol-mode log-odds mapping in a given grid geometry.
 * :mod:`fremen.mapping.scanmatch`: correlative scan-to-map matching and the bootstrap mapper.
+* :mod:`fremen.mapping.patrol`: the patrol mapper's event logic (life cycle, stillness,
+  map→odom), in patrol or bootstrap mode.
 """
 
 from fremen.mapping.occupancy import OccupancyMapper, OccupancyMapperConfig, trace_scan
+from fremen.mapping.patrol import PatrolMap, PatrolMapper, PatrolMapperConfig
 from fremen.mapping.scanmatch import (
     BootstrapConfig,
     BootstrapMapper,
@@ -20,6 +23,9 @@ __all__ = [
     "MatchResult",
     "OccupancyMapper",
     "OccupancyMapperConfig",
+    "PatrolMap",
+    "PatrolMapper",
+    "PatrolMapperConfig",
     "ScanMatchConfig",
     "align_to_map",
     "match_scan",

@@ -21,6 +21,7 @@ from typing import Any
 
 import zenoh
 
+from fremen.localisation.events import Outputs
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig
 from nodes.runtime.inputs import Mailbox
@@ -191,6 +192,13 @@ class Node:
         if text.strip().lower() == "now":
             return self.now()
         return parse_time(text, self.stack.utc_offset_s)
+
+    def report(self, out: Outputs) -> None:
+        """Count a core's dropped inputs and log its records, as if the node had."""
+        for d in out.drops:
+            self.drops.drop(d.reason, d.detail)
+        for rec in out.logs:
+            self.log.log(rec.level, "%s", rec.message)
 
     # ------------------------------------------------------------------ pub/sub
     def publisher(self, topic: keys.Topic, *, latched: bool = False) -> TypedPublisher:

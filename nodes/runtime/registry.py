@@ -32,8 +32,8 @@ NODES: dict[str, NodeSpec] = {
     "map_server": NodeSpec("nodes.map_server", "MapServerConfig"),
     "sim": NodeSpec("nodes.sim", "SimNodeConfig"),
     "driver": NodeSpec("nodes.driver", "DriverConfig"),
-    "localiser": NodeSpec("nodes.localiser", "LocaliserConfig"),
-    "mapper": NodeSpec("nodes.mapper", "MapperConfig"),
+    "localiser": NodeSpec("nodes.localiser", "LocaliserNodeConfig"),
+    "mapper": NodeSpec("nodes.mapper", "MapperNodeConfig"),
     "planner": NodeSpec("nodes.planner", "PlannerNodeConfig"),
     "patrol": NodeSpec("nodes.patrol", "PatrolNodeConfig"),
 }

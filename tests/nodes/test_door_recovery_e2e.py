@@ -102,7 +102,7 @@ class Stack:
                                "seed_map_yaml": str(seed_yaml), "seed_time": START_ISO,
                                "publish_period_s": 2.0},
                 "localiser": {"initial_pose": list(START_POSE), "initial_std": [0.1, 0.1, 0.05],
-                              "laser_pose": LASER, "seed": 0, "particles_period_s": -1.0,
+                              "seed": 0, "particles_period_s": -1.0,
                               "mcl": {"motion": {"alpha1": 0.01, "alpha2": 0.005,
                                                  "alpha3": 0.01, "alpha4": 0.005}}},
                 # The 1 m corridor doors leave the 0.35 m robot ~0.13 m of play each side:

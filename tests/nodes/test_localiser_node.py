@@ -9,11 +9,13 @@ corrected poses and the odometry is synthesised from them with noise, as in
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,7 +29,7 @@ from fremen.localisation.mcl import MclConfig, SensorModelConfig
 from fremen.localisation.motion import OdometryMotionConfig
 from fremen.mapping.occupancy import OccupancyMapper, OccupancyMapperConfig
 from nodes.experiments.carmen import synthesise_odometry
-from nodes.localiser import LocaliserConfig, LocaliserNode
+from nodes.localiser import LocaliserNode, LocaliserNodeConfig
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
 from nodes.runtime.node import Node
@@ -137,9 +139,9 @@ def load_aces() -> Aces:
                 build_map(reference, scans, geo))
 
 
-def aces_localiser_config(initial: np.ndarray) -> LocaliserConfig:
+def aces_localiser_config(initial: np.ndarray) -> LocaliserNodeConfig:
     # About twice the synthetic odometry noise (alphas are variances), as the experiment.
-    return LocaliserConfig(
+    return LocaliserNodeConfig(
         initial_pose=(float(initial[0]), float(initial[1]), float(initial[2])),
         initial_std=(0.3, 0.3, math.radians(10.0)),
         pose_period_s=0.0,
@@ -182,6 +184,22 @@ def nodes_for(stack: StackConfig, router: zenoh.Session) -> Iterator[NodeSet]:
     made.close()
 
 
+def carmen_robot(tmp: Path) -> str:
+    """A robot description with the laser on base_link: CARMEN's corrected log gives
+    the laser's poses, which the tests use as base_link's."""
+    path = tmp / "carmen_robot.yaml"
+    path.write_text("name: carmen\nlaser: {mount: [0.0, 0.0, 0.0]}\n")
+    return str(path)
+
+
+@pytest.fixture
+def aces_nodes(stack: StackConfig, router: zenoh.Session, tmp_path: Path) -> Iterator[NodeSet]:
+    """In-process nodes of a robot whose laser sits on base_link (the ACES log's)."""
+    made = NodeSet(dataclasses.replace(stack, robot=carmen_robot(tmp_path)))
+    yield made
+    made.close()
+
+
 def _pose_xyyaw(msg: Any) -> np.ndarray:
     p = msg.pose.pose
     return np.array([p.position.x, p.position.y, messages.yaw_of(p.orientation)])
@@ -197,13 +215,14 @@ def next_with_stamp(q: queue.Queue[Any], t: float, timeout_s: float = 5.0) -> An
 
 # ---------------------------------------------------------------------- tests
 @needs_aces
-def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, nodes_for) -> None:
+def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, aces_nodes) -> None:
+    nodes_for = aces_nodes
     feeder = nodes_for(Feeder, (keys.POSE, keys.PARTICLES))
     g = aces.geometry
     feeder.map_pub.put(messages.occupancy_grid(aces.grid, g.resolution_m, g.origin, 1.0))
     start = compose(aces.reference[0], np.array([0.2, -0.15, math.radians(4.0)]))
     loc: LocaliserNode = nodes_for(LocaliserNode, aces_localiser_config(start))
-    wait_until(lambda: loc.maps_applied == 1, what="the first map")
+    wait_until(lambda: loc.core.maps_applied == 1, what="the first map")
     feeder.wait_matched(feeder.odom_pub, feeder.scan_pub)
     n, swap_at = 160, 80
     est = np.full((n, 3), np.nan)
@@ -212,7 +231,7 @@ def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, nodes_for) -
             # A new prediction: another map of the same place, with another stamp.
             grid2 = build_map(aces.reference, aces.scans, g, step=2)
             feeder.map_pub.put(messages.occupancy_grid(grid2, g.resolution_m, g.origin, 2.0))
-            wait_until(lambda: loc.maps_applied == 2, what="the swapped map")
+            wait_until(lambda: loc.core.maps_applied == 2, what="the swapped map")
         t = float(aces.t[i])
         feeder.odom_pub.put(odom_msg(t, aces.odom[i]))
         feeder.scan_pub.put(scan_msg(t, aces.scans[i]))
@@ -225,14 +244,14 @@ def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, nodes_for) -
           f"max {err[5:].max():.3f} m, heading RMSE {math.degrees(np.sqrt(np.mean(yaw_err[5:]**2))):.2f} deg")
     assert before < 0.15 and after < 0.15
     assert err[swap_at:].max() < 0.5  # the swap did not reset or throw the filter
-    assert loc.corrections == n and not loc.drops.counts
+    assert loc.core.corrections == n and not loc.drops.counts
     parts = feeder.queues["particles"].get(timeout=5.0)
     assert parts.header.frame_id == "map" and 500 <= len(parts.poses) <= 2000
 
 
 def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     feeder = nodes_for(Feeder, (keys.POSE,))
-    loc: LocaliserNode = nodes_for(LocaliserNode, LocaliserConfig(pose_period_s=0.0, seed=0))
+    loc: LocaliserNode = nodes_for(LocaliserNode, LocaliserNodeConfig(pose_period_s=0.0, seed=0))
     feeder.wait_matched(feeder.odom_pub, feeder.scan_pub, feeder.init_pub, feeder.map_pub)
     # A 10 m x 6 m room at 5 cm.
     geo = MapGeometry((120, 200), 0.05, (-1.0, -1.0, 0.0))
@@ -250,7 +269,7 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     wait_until(lambda: loc.drops.counts["bad_odom"] == 1, what="bad_odom drop")
     # The map arrives, but there is neither an initial pose nor global localisation.
     feeder.map_pub.put(messages.occupancy_grid(grid, geo.resolution_m, geo.origin, 1.0))
-    wait_until(lambda: loc.maps_applied == 1, what="map")
+    wait_until(lambda: loc.core.maps_applied == 1, what="map")
     feeder.odom_pub.put(odom_msg(2.0, np.zeros(3)))
     feeder.scan_pub.put(scan_msg(2.0, scan))
     wait_until(lambda: loc.drops.counts["not_initialised"] == 1, what="not_initialised drop")
@@ -261,8 +280,8 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     feeder.init_pub.put(pose_cov_msg(2.0, np.array([4.0, 2.0, 0.5]), cov, frame="odom"))
     wait_until(lambda: loc.drops.counts["bad_initial_pose"] == 1, what="bad_initial_pose drop")
     feeder.init_pub.put(pose_cov_msg(2.0, np.array([4.0, 2.0, 0.5]), cov))
-    wait_until(lambda: loc.mcl is not None and loc.mcl.particles.shape[0] > 0, what="init")
-    p = loc.mcl.particles
+    wait_until(lambda: loc.core.mcl is not None and loc.core.mcl.particles.shape[0] > 0, what="init")
+    p = loc.core.mcl.particles
     np.testing.assert_allclose(p.mean(0), [4.0, 2.0, 0.5], atol=0.03)
     np.testing.assert_allclose(p.std(0), [0.1, 0.2, 0.05], rtol=0.15)
     # A scan of NaNs only: its measurement is dropped, the node carries on.
@@ -278,5 +297,5 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     assert cov6[2, 2] == 0 and np.allclose(cov6, cov6.T)
     # The same map again (the map server republishes): no rebuild.
     feeder.map_pub.put(messages.occupancy_grid(grid, geo.resolution_m, geo.origin, 5.0))
-    wait_until(lambda: loc.maps_unchanged == 1, what="unchanged map")
-    assert loc.maps_applied == 1
+    wait_until(lambda: loc.core.maps_unchanged == 1, what="unchanged map")
+    assert loc.core.maps_applied == 1

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import queue
@@ -34,7 +35,7 @@ from fremen import mapio
 from fremen.grid import FremenGrid
 from fremen.localisation.common import MapGeometry, relative
 from nodes.localiser import LocaliserNode
-from nodes.mapper import MapperConfig, MapperNode
+from nodes.mapper import MapperNode, MapperNodeConfig
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig, load_stack
 from nodes.runtime.node import wait_for_nodes, zenoh_config
@@ -46,6 +47,7 @@ from .test_localiser_node import (
     Feeder,
     NodeSet,
     aces_localiser_config,
+    carmen_robot,
     load_aces,
     needs_aces,
     odom_msg,
@@ -63,6 +65,13 @@ def aces() -> Aces:
 @pytest.fixture
 def nodes_for(stack: StackConfig, router: zenoh.Session) -> Iterator[NodeSet]:
     made = NodeSet(stack)
+    yield made
+    made.close()
+
+
+@pytest.fixture
+def aces_nodes(stack: StackConfig, router: zenoh.Session, tmp_path: Path) -> Iterator[NodeSet]:
+    made = NodeSet(dataclasses.replace(stack, robot=carmen_robot(tmp_path)))
     yield made
     made.close()
 
@@ -103,31 +112,32 @@ def test_patrol_map_lines_up_and_is_integrated(aces: Aces, tmp_path: Path, endpo
                        "seed_time": "1.0", "publish_period_s": 0.0,
                        "gate": {"min_observed_cells": 100}},
     })
-    nodes = NodeSet(StackConfig(namespace="t", zenoh=ZenohConfig(router_listen=(endpoint,))))
+    nodes = NodeSet(StackConfig(namespace="t", robot=carmen_robot(tmp_path),
+                                zenoh=ZenohConfig(router_listen=(endpoint,))))
     with launched(cfg), contextlib.closing(nodes):
         feeder: Feeder = nodes(Feeder, (keys.PATROL_MAP,))
         wait_for_nodes(feeder.session, "t", ["map_server"], timeout_s=60)
         loc: LocaliserNode = nodes(LocaliserNode, aces_localiser_config(aces.reference[0]))
-        mapper: MapperNode = nodes(MapperNode, MapperConfig(still_time_s=0.5,
+        mapper: MapperNode = nodes(MapperNode, MapperNodeConfig(still_time_s=0.5,
                                                                 max_odom_age_s=1.0))
-        wait_until(lambda: loc.maps_applied == 1 and mapper._geometry is not None, 30,
+        wait_until(lambda: loc.core.maps_applied == 1 and mapper.core.geometry is not None, 30,
                    "the map server's map")
         feeder.wait_matched(feeder.odom_pub, feeder.scan_pub, feeder.state_pub)
-        mg = mapper._geometry  # the FreMEn grid's geometry (resolution is float32 on the wire)
+        mg = mapper.core.geometry  # the FreMEn grid's geometry (resolution is float32 on the wire)
         assert mg.shape == g.shape and mg.resolution_m == pytest.approx(g.resolution_m, rel=1e-6)
         np.testing.assert_allclose(mg.origin, g.origin, atol=1e-6)
         n = 120
         t = aces.t[:n]
         v, w = body_speeds(t, aces.odom[:n])
         feeder.state_pub.put(patrol_state(float(t[0]) - 0.1, True))
-        wait_until(lambda: mapper._mapping, what="mapping to start")
+        wait_until(lambda: mapper.core.mapping, what="mapping to start")
         for i in range(n):
             feeder.odom_pub.put(odom_msg(float(t[i]), aces.odom[i], max(v[i], 0.05), w[i]))
             feeder.scan_pub.put(scan_msg(float(t[i]), aces.scans[i]))
-            wait_until(lambda i=i: mapper.scans_processed == i + 1, what=f"scan {i}")
+            wait_until(lambda i=i: mapper.core.scans_processed == i + 1, what=f"scan {i}")
         t_end = float(t[-1]) + 0.5
         feeder.state_pub.put(patrol_state(t_end, False))
-        wait_until(lambda: not mapper._mapping, what="mapping to stop")
+        wait_until(lambda: not mapper.core.mapping, what="mapping to stop")
         assert mapper.patrol_maps == 0  # the robot has not stood still yet
         for k in range(4):
             feeder.odom_pub.put(odom_msg(t_end + 0.2 * k, aces.odom[n - 1]))
@@ -150,14 +160,15 @@ def test_patrol_map_lines_up_and_is_integrated(aces: Aces, tmp_path: Path, endpo
 
 
 @needs_aces
-def test_bootstrap_mode_builds_the_first_map(aces: Aces, nodes_for) -> None:
+def test_bootstrap_mode_builds_the_first_map(aces: Aces, aces_nodes) -> None:
+    nodes_for = aces_nodes
     g = aces.geometry
     pad = 200  # the bootstrap mapper does not know the extent: a bigger grid
     geo = MapGeometry((g.height + 2 * pad, g.width + 2 * pad), g.resolution_m,
                       (g.origin[0] - pad * g.resolution_m, g.origin[1] - pad * g.resolution_m, 0.0))
     feeder: Feeder = nodes_for(Feeder, (keys.PATROL_MAP,))
     p0 = aces.reference[0]
-    mapper: MapperNode = nodes_for(MapperNode, MapperConfig(
+    mapper: MapperNode = nodes_for(MapperNode, MapperNodeConfig(
         mode="bootstrap", autostart=True, shape_hw=geo.shape, resolution_m=geo.resolution_m,
         origin=geo.origin, initial_pose=(float(p0[0]), float(p0[1]), float(p0[2])),
         still_time_s=0.3, integrate=False, max_odom_age_s=1.0, insert_min_d_m=0.0,
@@ -169,10 +180,10 @@ def test_bootstrap_mode_builds_the_first_map(aces: Aces, nodes_for) -> None:
     for i in range(n):
         feeder.odom_pub.put(odom_msg(float(t[i]), aces.odom[i], max(v[i], 0.05), w[i]))
         feeder.scan_pub.put(scan_msg(float(t[i]), aces.scans[i]))
-        wait_until(lambda i=i: mapper.scans_processed == i + 1, what=f"scan {i}")
-    run = mapper._run
-    assert run is not None and run.boot is not None and run.boot.matched >= n // 2
-    est = run.boot.pose
+        wait_until(lambda i=i: mapper.core.scans_processed == i + 1, what=f"scan {i}")
+    boot = mapper.core.bootstrap
+    assert boot is not None and boot.matched >= n // 2
+    est = boot.pose
     ref = aces.reference[n - 1]
     drift = math.hypot(est[0] - ref[0], est[1] - ref[1])
     odo_drift = math.hypot(*(relative(aces.odom[0], aces.odom[n - 1])[:2]
@@ -193,7 +204,7 @@ def test_bootstrap_mode_builds_the_first_map(aces: Aces, nodes_for) -> None:
 
 def test_patrol_mode_bad_input(nodes_for) -> None:
     feeder: Feeder = nodes_for(Feeder)
-    mapper: MapperNode = nodes_for(MapperNode, MapperConfig(pose_wait_s=0.0, odom_wait_s=0.0))
+    mapper: MapperNode = nodes_for(MapperNode, MapperNodeConfig(pose_wait_s=0.0, odom_wait_s=0.0))
     feeder.wait_matched(feeder.odom_pub, feeder.scan_pub, feeder.state_pub, feeder.pose_pub,
                         feeder.map_pub)
     angles = np.linspace(-math.pi / 2, math.pi / 2, 91)
@@ -201,30 +212,30 @@ def test_patrol_mode_bad_input(nodes_for) -> None:
 
     scan = LaserScan.from_ranges(np.full(91, 2.0), angles[0], angles[1] - angles[0], 0.05, 10.0)
     feeder.state_pub.put(patrol_state(1.0, True))
-    wait_until(lambda: mapper._mapping, what="mapping")
+    wait_until(lambda: mapper.core.mapping, what="mapping")
     feeder.odom_pub.put(odom_msg(1.0, np.zeros(3)))
     feeder.scan_pub.put(scan_msg(1.0, scan))
     wait_until(lambda: mapper.drops.counts["no_map"] == 1, what="no_map drop")
     geo = MapGeometry((60, 80), 0.05, (-2.0, -1.5, 0.0))
     feeder.map_pub.put(messages.occupancy_grid(np.zeros(geo.shape, np.int8), geo.resolution_m,
                                                geo.origin, 1.0))
-    wait_until(lambda: mapper._geometry is not None, what="geometry")
+    wait_until(lambda: mapper.core.geometry is not None, what="geometry")
     feeder.scan_pub.put(scan_msg(1.0, scan))
     wait_until(lambda: mapper.drops.counts["no_pose"] == 1, what="no_pose drop")
     feeder.pose_pub.put(pose_cov_msg(1.0, np.zeros(3), np.zeros(36), frame="odom"))
     wait_until(lambda: mapper.drops.counts["bad_pose"] == 1, what="bad_pose drop")
     feeder.pose_pub.put(pose_cov_msg(1.0, np.zeros(3), np.zeros(36)))
-    wait_until(lambda: mapper._map_odom.latest() is not None, what="the pose")
+    wait_until(lambda: mapper.core.map_odom.latest() is not None, what="the pose")
     feeder.scan_pub.put(scan_msg(1.0, scan))
-    wait_until(lambda: mapper._run is not None and mapper._run.scans == 1, what="an insert")
+    wait_until(lambda: mapper.core.scans_inserted == 1, what="an insert")
     nan_scan = LaserScan.from_ranges(np.full(91, np.nan), angles[0], angles[1] - angles[0],
                                      0.05, 10.0)
     feeder.scan_pub.put(scan_msg(1.0, nan_scan))
-    wait_until(lambda: mapper.scans_processed == 4, what="the NaN scan")
+    wait_until(lambda: mapper.core.scans_processed == 4, what="the NaN scan")
     # The patrol ends with the robot still: the map (this geometry) is published even
     # without a map server (the integrate query fails and is logged).
     feeder.state_pub.put(patrol_state(2.0, False))
-    wait_until(lambda: mapper._ending is not None and not mapper._mapping, what="the end")
+    wait_until(lambda: mapper.core.awaiting_stillness and not mapper.core.mapping, what="the end")
 
 
 # ---------------------------------------------------------------------- end to end
@@ -259,7 +270,6 @@ class EndToEnd:
         from .test_driver_system import free_port
 
         can_port, laser_port = free_port(), free_port()
-        laser = [0.15, 0.0, 0.0]
         doc = {
             "namespace": NS, "use_sim_time": True, "log_level": "info",
             "zenoh": {"router_listen": [endpoint]},
@@ -275,11 +285,11 @@ class EndToEnd:
                 # The sim's odometry is good: nav2's default alphas (0.2) would make the
                 # filter lag ~4 % of the distance along a featureless corridor.
                 "localiser": {"initial_pose": list(START_POSE), "initial_std": [0.1, 0.1, 0.05],
-                              "laser_pose": laser, "seed": 0, "particles_period_s": -1.0,
+                              "seed": 0, "particles_period_s": -1.0,
                               "mcl": {"motion": {"alpha1": 0.01, "alpha2": 0.005,
                                                  "alpha3": 0.01, "alpha4": 0.005}}},
                 # Far grazing beams and scans taken while turning smear walls by a cell.
-                "mapper": {"laser_pose": laser, "still_time_s": 1.0, "max_yaw_rate_radps": 0.2,
+                "mapper": {"still_time_s": 1.0, "max_yaw_rate_radps": 0.2,
                            "max_usable_range_m": 5.0, "align": True},
             },
         }
