@@ -13,10 +13,10 @@ cells, with the separable formulation d²(x, y) = min_k [h²(x + k, y) + k²], w
 the 1-D squared distance along the columns and |k| ≤ K. Each of the two passes is 2K
 vectorised min/add sweeps over small unsigned integers, done in row blocks that fit in
 cache. Capping makes the result exact wherever d ≤ K and ≥ K elsewhere (a capped term
-is ≥ (K+1)², never an underestimate of a distance ≤ K). On the 4000 × 12 000 map of the
-issue this takes about a second, where ``scipy.ndimage.distance_transform_edt`` (exact
-and uncapped, with a full feature transform) takes about 7 s; the tests check that both
-agree cell for cell within the cap.
+is ≥ (K+1)², never an underestimate of a distance ≤ K). It is chosen over
+``scipy.ndimage.distance_transform_edt`` (exact and uncapped, with a full feature
+transform) because it is several times faster on large maps (about 5× on a 2000 × 4000
+map with a 2 m cap); the tests check that both agree cell for cell within the cap.
 
 Cell states. As in nav2, the distance is to *occupied* cells only; unknown cells are no
 obstacles. A cell is occupied when its value ≥ ``occupied_threshold`` and free when

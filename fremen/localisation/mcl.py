@@ -300,8 +300,8 @@ class MonteCarloLocaliser:
     def set_map(self, field_: LikelihoodField) -> None:
         """Swap in a new map's likelihood field; the particles are kept, not reset.
 
-        nav2_amcl once reinitialised the filter on every new map, so a map update during
-        a run threw the pose away; here the next correction simply uses the new field.
+        A filter reset on every new map would throw the pose away at each new prediction;
+        instead the next correction simply uses the new field.
         """
         self._field = field_
         # The likelihood scale changes with the map; restart the recovery averages so

@@ -1,4 +1,4 @@
-"""Simulation accuracy of the MCL localiser and the patrol mapper (issue 4, "Accuracy, measured").
+"""Simulation accuracy of the MCL localiser and the patrol mapper.
 
 Four experiments in the simulated office (``configs/office.yaml``), all seeded and
 deterministic, with no middleware and no clock:
@@ -7,11 +7,11 @@ deterministic, with no middleware and no clock:
    corridor, into every room whose door is open when it gets there, to the corridor's far
    end and back to the dock. A pure-pursuit follower steers on the *true* pose, so the
    route does not depend on the localiser. Odometry has the configured noise; the laser
-   is the office's 1081-beam, 270° scanner with its range raised to 20 m (the issue's
-   "20 m laser"). The localiser starts at the true pose with a small covariance; its map
-   is the office rasterised at the patrol's start, and the world changes as the patrol
-   goes on (doors, chairs, people). The figures are the position and heading RMSE
-   against ground truth, sampled at every scan.
+   is the office's 1081-beam, 270° scanner with its range raised to 20 m. The localiser
+   starts at the true pose with a small covariance; its map is the office rasterised at
+   the patrol's start, and the world changes as the patrol goes on (doors, chairs,
+   people). The figures are the position and heading RMSE against ground truth, sampled
+   at every scan.
 2. **Global localisation.** Each trial starts at a random pose in the free space that is
    reachable from the corridor at that time (a different time of the working day per
    trial), spreads the particles uniformly over the map's free space and wanders with a
@@ -40,28 +40,25 @@ nav2 publishes it through TF, the last estimate composed with the odometry incre
 that correction. The RMSE is of that pose, at every scan (10 Hz).
 
 Filter settings (:func:`mcl_config`; nav2_amcl's defaults otherwise), one set for all
-three experiments:
+three experiments, each for one reason:
 
 * ``combine="product"`` with ``product_exponent=0.1`` over ``max_beams=30`` and
-  ``sigma_hit_m=0.2``. The 20 m laser makes the likelihood's basin very narrow in heading
-  (a 1° error moves a 15 m endpoint by 26 cm), so a sharper model (exponent 0.15, 120
-  beams, sigma 0.1) collapsed onto a wrong pose in most global trials: no particle of
-  the initial spread lies in the true basin and the weights then pick a wrong one at once.
-  An exponent x beams of about 3 keeps several hypotheses alive long enough.
-* ``global_particles=100000`` and ``max_particles=10000``: 10 trials each, seeds 0-3,
-  converged 10, 10, 10, 9 times with 100 000 initial particles and 10, 8, 9, 8 with 50 000
-  (with 20 000, and exponent 0.05 over 60 beams, an equally flat model: 6 of 10 on seed 0).
-  Only the first updates see so many particles: resampling draws at most max_particles.
+  ``sigma_hit_m=0.2``: with a 20 m laser a 1° heading error moves a far endpoint by a
+  quarter metre, so a sharper model collapses a global spread onto a wrong pose before
+  any particle lies in the true basin.
+* ``global_particles=100000`` and ``max_particles=10000``: the first updates of a global
+  localisation need a dense spread over the office; resampling then draws at most
+  ``max_particles``.
 * alpha1..4 = 0.05 (nav2: 0.2): the simulated odometry is far better than nav2 assumes;
-  with 0.2 and the flat likelihood the tracking cloud spread until the estimate jumped
-  (2.3 m RMSE on the quick patrol); 0.02 let 9 rather than 10 global trials converge.
-* ``update_min_d_m=0.1``, ``update_min_a_rad=0.1`` (nav2: 0.25, 0.2).
+  with the flat likelihood above, nav2's values let the tracking cloud spread until the
+  estimate jumps, and much smaller ones cost global-localisation trials.
+* ``update_min_d_m=0.1``, ``update_min_a_rad=0.1`` (nav2: 0.25, 0.2), to correct often.
 * ``recovery_alpha_slow=0.001``, ``recovery_alpha_fast=0.1`` (nav2's suggested values).
 * The known initial pose of the patrol and the kidnapping trials is spread over 2000
   particles with 5 cm / 2° standard deviations.
 
 ``--quick`` shortens the patrol to the west end of the corridor (two rooms) and runs three
-trials of each kind, for the tests; the figures are then smoke values, not the targets.
+trials of each kind; the tests assert every target on it.
 
 A half-cell bias. The office's walls lie exactly on 5 cm cell boundaries, and the
 rasteriser marks the cell above / right of such a wall; the likelihood field therefore
@@ -69,11 +66,6 @@ puts every wall half a cell up / right, and the localiser, which fits the scan t
 map, sits about 2.5 cm north-east of the truth (3.5 cm in position) wherever it is. The
 tracking RMSE includes this bias; :func:`patrol_figures` reports it separately. The patrol
 map, built at the localiser's pose, lines up with the raster for the same reason.
-
-Known shortfall. A few hundred cells just behind walls (0.1-0.3 m deep) in sealed rooms
-get observed, most of them free: beams that run along a wall at grazing incidence, 10-20 m
-out, cross the wall's line in the estimated frame when the heading is off by a few tenths
-of a degree. Clipping the mapper's beams to 10 m cut them to about a tenth, not to none.
 """
 
 from __future__ import annotations
@@ -157,7 +149,7 @@ _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 #: The rooms of the patrol in corridor order: the door's name, the doorway's point on the
 #: corridor's centre line, and the route inside (which ends back on the corridor). The
 #: routes keep at least the robot's radius plus 0.1 m from walls, furniture and every
-#: chair position (``tests/nodes/test_localisation_sim.py`` checks it).
+#: chair position (``tests/nodes/experiments/test_sim_localisation.py`` checks it).
 ROOMS: tuple[tuple[str, XY, tuple[XY, ...]], ...] = (
     ("door_office_a", (7.5, CORRIDOR_Y), ((7.5, 7.0), (4.5, 6.5), (7.5, 7.0))),
     ("door_meeting", (9.5, CORRIDOR_Y), ((9.5, 12.0), (6.5, 12.3), (9.5, 12.0))),
@@ -176,14 +168,11 @@ CORRIDOR_END_X = 38.5
 QUICK_END_X = 11.5
 #: A room is entered only if its door stays open this long (the visit takes well under).
 DOOR_WINDOW_S = 240.0
-#: The patrol mapper uses beams up to this range (gmapping's maxUrange): beyond it a
-#: heading error of a few tenths of a degree puts grazing beams through walls into rooms
+#: The patrol mapper uses beams up to this range (gmapping's maxUrange), because beyond it
+#: a heading error of a few tenths of a degree puts grazing beams through walls into rooms
 #: the robot never saw. The localiser still uses the full 20 m; configs/sim_nav.yaml
 #: gives the mapper node the same 5 m.
 MAPPING_USABLE_RANGE_M = 5.0
-
-
-# --------------------------------------------------------------------------- figures
 
 
 # --------------------------------------------------------------------------- settings

@@ -299,3 +299,29 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     feeder.map_pub.put(messages.occupancy_grid(grid, geo.resolution_m, geo.origin, 5.0))
     wait_until(lambda: loc.core.maps_unchanged == 1, what="unchanged map")
     assert loc.core.maps_applied == 1
+
+
+def test_scans_project_through_the_robot_descriptions_laser_mount(nodes_for) -> None:
+    """The default robot's laser sits 0.15 m ahead of base_link: the pose is base_link's."""
+    from tests.fremen.localisation.conftest import room_geometry, room_grid, room_scan
+
+    assert nodes_for.stack.robot is None  # the shipped SCITOS-G5, laser at (0.15, 0, 0)
+    feeder = nodes_for(Feeder, (keys.POSE,))
+    geo = room_geometry()
+    feeder.map_pub.put(messages.occupancy_grid(room_grid(), geo.resolution_m, geo.origin, 1.0))
+    base = np.array([3.1, 3.2, 0.4])
+    cfg = LocaliserNodeConfig(
+        initial_pose=(3.1, 3.2, 0.4), initial_std=(0.2, 0.2, 0.02), pose_period_s=0.0,
+        seed=1, mcl=MclConfig(update_min_d_m=0.0, update_min_a_rad=0.0, sensor=SensorModelConfig(
+            combine="product", product_exponent=0.5, sigma_hit_m=0.05, max_beams=90)))
+    loc: LocaliserNode = nodes_for(LocaliserNode, cfg)
+    assert loc.robot.laser.mount == (0.15, 0.0, 0.0)
+    wait_until(lambda: loc.core.maps_applied == 1, what="the map")
+    feeder.wait_matched(feeder.odom_pub, feeder.scan_pub)
+    scan = room_scan(compose(base, np.array(loc.robot.laser.mount)))
+    for i in range(10):
+        t = 1.0 + 0.1 * i
+        feeder.odom_pub.put(odom_msg(t, np.zeros(3)))
+        feeder.scan_pub.put(scan_msg(t, scan))
+        est = _pose_xyyaw(next_with_stamp(feeder.queues["pose"], t))
+    assert math.hypot(*(est[:2] - base[:2])) < 0.04

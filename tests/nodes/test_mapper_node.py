@@ -202,9 +202,10 @@ def test_bootstrap_mode_builds_the_first_map(aces: Aces, aces_nodes) -> None:
     assert share > 0.9 and drift < 0.5
 
 
-def test_patrol_mode_bad_input(nodes_for) -> None:
-    feeder: Feeder = nodes_for(Feeder)
-    mapper: MapperNode = nodes_for(MapperNode, MapperNodeConfig(pose_wait_s=0.0, odom_wait_s=0.0))
+def test_patrol_mode_bad_input_and_the_laser_mount(nodes_for) -> None:
+    feeder: Feeder = nodes_for(Feeder, (keys.PATROL_MAP,))
+    mapper: MapperNode = nodes_for(MapperNode, MapperNodeConfig(
+        pose_wait_s=0.0, odom_wait_s=0.0, still_time_s=0.2, integrate_timeout_s=1.0))
     feeder.wait_matched(feeder.odom_pub, feeder.scan_pub, feeder.state_pub, feeder.pose_pub,
                         feeder.map_pub)
     angles = np.linspace(-math.pi / 2, math.pi / 2, 91)
@@ -216,7 +217,7 @@ def test_patrol_mode_bad_input(nodes_for) -> None:
     feeder.odom_pub.put(odom_msg(1.0, np.zeros(3)))
     feeder.scan_pub.put(scan_msg(1.0, scan))
     wait_until(lambda: mapper.drops.counts["no_map"] == 1, what="no_map drop")
-    geo = MapGeometry((60, 80), 0.05, (-2.0, -1.5, 0.0))
+    geo = MapGeometry((60, 100), 0.05, (-2.0, -1.5, 0.0))
     feeder.map_pub.put(messages.occupancy_grid(np.zeros(geo.shape, np.int8), geo.resolution_m,
                                                geo.origin, 1.0))
     wait_until(lambda: mapper.core.geometry is not None, what="geometry")
@@ -236,6 +237,15 @@ def test_patrol_mode_bad_input(nodes_for) -> None:
     # without a map server (the integrate query fails and is logged).
     feeder.state_pub.put(patrol_state(2.0, False))
     wait_until(lambda: mapper.core.awaiting_stillness and not mapper.core.mapping, what="the end")
+    for k in range(3):
+        feeder.odom_pub.put(odom_msg(2.0 + 0.1 * k, np.zeros(3)))
+    cells, _, _, stamp = messages.grid_of(feeder.queues["patrol_map"].get(timeout=10))
+    assert stamp == pytest.approx(2.0) and mapper.patrol_maps == 1
+    # The shipped robot's laser is 0.15 m ahead of base_link: the 2 m beams ahead end
+    # 2.15 m ahead of it.
+    rows, cols = np.nonzero(cells[27:33] == 100)
+    ahead = geo.origin[0] + (cols + 0.5) * geo.resolution_m
+    assert rows.size > 0 and np.all(np.abs(ahead - 2.15) < 0.05), ahead
 
 
 # ---------------------------------------------------------------------- end to end

@@ -1,4 +1,10 @@
-"""The simulation accuracy experiments (nodes/experiments/localisation_sim.py), quick mode."""
+"""The simulation accuracy experiments (nodes/experiments/sim_localisation.py), quick mode.
+
+The quick run (three trials of each kind, the west end of the corridor) is asserted at the
+README's thresholds: every global-localisation and kidnapping trial converges, the patrol
+map agrees with the truth on at least 97 % of its observed cells, and no cell out of the
+sensor's reach is marked.
+"""
 
 from __future__ import annotations
 
@@ -36,21 +42,27 @@ def test_quick_run_returns_every_figure_with_sane_values(quick: list[ls.Figure])
         assert name in f, name
         assert f[name].target != "-"
     assert all(isinstance(x.value, float | int) for x in quick)
-    assert 0.0 < f["tracking: position RMSE"].value < 0.5
-    assert 0.0 < f["tracking: heading RMSE"].value < 10.0
     assert f["patrol: distance driven"].value > 30.0
     assert f["patrol: rooms entered (door open)"].value >= 1
-    assert 50.0 < f["patrol map: observed cells agreeing with truth"].value <= 100.0
     assert f["patrol map: observed cells"].value > 10_000
     # The quick patrol stays at the west end: much of the office is beyond 20 m.
     assert f["patrol map: cells beyond range_max of the track"].value > 10_000
-    for x in quick:
-        if "not unknown" in x.name:
-            assert x.value >= 0 and float(x.value).is_integer()
-    assert 0 <= f["global localisation: within 10 m of travel, of 3"].value <= 3
-    assert 0 <= f["kidnapping: recovered: within 20 m of travel, of 3"].value <= 3
     table = ls.format_table("t", quick)
     assert "tracking: position RMSE" in table and "target" in table
+
+
+def test_quick_run_meets_the_targets(quick: list[ls.Figure]) -> None:
+    f = _by_name(quick)
+    assert f["global localisation: within 10 m of travel, of 3"].value == 3
+    assert f["kidnapping: recovered: within 20 m of travel, of 3"].value == 3
+    assert f["patrol map: observed cells agreeing with truth"].value >= 97.0
+    assert f["tracking: position RMSE"].value <= 0.05
+    assert f["tracking: heading RMSE"].value <= 2.0
+    out_of_reach = [x for x in quick if "not unknown" in x.name]
+    assert len(out_of_reach) == 3  # beyond range_max, outside the building, sealed rooms
+    assert all(x.value == 0 for x in out_of_reach), [(x.name, x.value) for x in out_of_reach]
+    missed = [(x.name, x.value, x.target) for x in quick if x.met() is False]
+    assert missed == []
 
 
 def test_quick_run_is_deterministic(quick: list[ls.Figure]) -> None:
