@@ -324,48 +324,6 @@ class PatrolMapper:
             self.scans_processed += 1
         return out
 
-    def _insert(self, run: _Run, scan: LaserScan, t_s: float, out: Outputs) -> None:
-        if not scan.usable() or scan.size == 0:
-            out.drop("bad_scan", "unusable scan metadata or no beams")
-            return
-        cfg = self.config
-        if cfg.max_usable_range_m is not None:
-            scan = scan.limited(cfg.max_usable_range_m)
-        odom = self.odom.for_scan(t_s, cfg.max_odom_age_s)
-        if isinstance(odom, Drop):
-            out.add_drop(odom)
-            return
-        if cfg.max_yaw_rate_radps is not None and abs(odom.w_radps) > cfg.max_yaw_rate_radps:
-            self.scans_turning += 1
-            return
-        if run.boot is not None:
-            if self._moved(run.last_insert, odom.pose):
-                run.boot.add(odom.pose, scan)
-                run.last_insert = odom.pose
-            return
-        if run.mapper is None:
-            if self._geometry is None:
-                out.drop("no_map", "scan before any map: no geometry to map in")
-                return
-            run.mapper = OccupancyMapper(self._geometry, cfg.occupancy)
-        near = self.map_odom.nearest(t_s)
-        if near is None:
-            out.drop("no_pose", "scan before any localiser pose")
-            return
-        t_pose, t_map_odom = near
-        if abs(t_s - t_pose) > cfg.max_pose_age_s:
-            out.drop("stale_pose", f"localiser pose {t_s - t_pose:.2f} s from the scan")
-            return
-        pose = compose(t_map_odom, odom.pose)
-        if not self._moved(run.last_insert, pose):
-            return
-        if cfg.align:
-            res = align_to_map(run.mapper, scan, pose, cfg.align_match)
-            if res.matched:
-                pose = res.pose
-        run.mapper.insert(scan, pose)
-        run.last_insert = pose
-
     def tick(self) -> MapperOutputs:
         """Call periodically: the ended patrol's map once the robot has stood still for
         ``still_time_s`` (judged on the odometry's stamps, so no clock is needed)."""
@@ -411,6 +369,48 @@ class PatrolMapper:
         self._ending = run
         out.info(f"patrol {run.patrol_id}: mapping stopped after {run.scans} scans; waiting "
                  f"for the robot to stand still for {self.config.still_time_s:.1f} s")
+
+    def _insert(self, run: _Run, scan: LaserScan, t_s: float, out: Outputs) -> None:
+        if not scan.usable() or scan.size == 0:
+            out.drop("bad_scan", "unusable scan metadata or no beams")
+            return
+        cfg = self.config
+        if cfg.max_usable_range_m is not None:
+            scan = scan.limited(cfg.max_usable_range_m)
+        odom = self.odom.for_scan(t_s, cfg.max_odom_age_s)
+        if isinstance(odom, Drop):
+            out.add_drop(odom)
+            return
+        if cfg.max_yaw_rate_radps is not None and abs(odom.w_radps) > cfg.max_yaw_rate_radps:
+            self.scans_turning += 1
+            return
+        if run.boot is not None:
+            if self._moved(run.last_insert, odom.pose):
+                run.boot.add(odom.pose, scan)
+                run.last_insert = odom.pose
+            return
+        if run.mapper is None:
+            if self._geometry is None:
+                out.drop("no_map", "scan before any map: no geometry to map in")
+                return
+            run.mapper = OccupancyMapper(self._geometry, cfg.occupancy)
+        near = self.map_odom.nearest(t_s)
+        if near is None:
+            out.drop("no_pose", "scan before any localiser pose")
+            return
+        t_pose, t_map_odom = near
+        if abs(t_s - t_pose) > cfg.max_pose_age_s:
+            out.drop("stale_pose", f"localiser pose {t_s - t_pose:.2f} s from the scan")
+            return
+        pose = compose(t_map_odom, odom.pose)
+        if not self._moved(run.last_insert, pose):
+            return
+        if cfg.align:
+            res = align_to_map(run.mapper, scan, pose, cfg.align_match)
+            if res.matched:
+                pose = res.pose
+        run.mapper.insert(scan, pose)
+        run.last_insert = pose
 
     def _moved(self, last: FloatArray | None, now: FloatArray) -> bool:
         if last is None:

@@ -185,7 +185,7 @@ def test_timer_runs_on_sim_time_once_per_period_and_survives_jumps(router, stack
         # 0.25 s steps of sim time: the timer fires at 100, 101, 102 and 103.
         for i in range(13):
             clock.put(_clock(100.0 + 0.25 * i))
-            wait_until(lambda: sim.now() == 100.0 + 0.25 * i, what="clock sample")
+            wait_until(lambda i=i: sim.now() == 100.0 + 0.25 * i, what="clock sample")
         wait_until(lambda: len(fired) >= 4, what="four ticks")
         assert fired[:4] == [100.0, 101.0, 102.0, 103.0]
         assert sim.drops.counts["handler_error"] == 1
