@@ -172,18 +172,10 @@ people:                          # short walks along polylines during working ho
       - [[34.0, 15.0], [29.5, 14.5], [29.5, 12.0], [31.5, 11.5], [31.5, 9.75], [33.5, 9.75], [33.5, 7.0], [33.0, 3.0], [37.0, 2.5]]
       - [[17.5, 4.0], [17.5, 9.75], [9.5, 9.75], [9.5, 12.0], [6.0, 12.5]]
 
-robot:                           # SCITOS-G5-like base
-  drive:
-    max_speed_mps: 0.6
-    max_reverse_speed_mps: 0.3
-    max_yaw_rate_radps: 1.0
-    max_accel_mps2: 0.5
-    max_decel_mps2: 1.0
-    max_yaw_accel_radps2: 1.5
-    radius_m: 0.35
-    step_s: 0.02
-    bumper_latches: true
-  odometry:
+sim:                             # simulation only; the robot itself is configs/robots/*.yaml
+  step_s: 0.02                   # physics step
+  bumper_latches: true           # a bump stops the motors until an e-stop reset
+  odometry:                      # wheel-odometry error model
     trans_var_m2_per_m: 1.0e-4
     rot_var_rad2_per_rad: 1.0e-4
     rot_var_rad2_per_m: 2.5e-5
@@ -196,16 +188,4 @@ robot:                           # SCITOS-G5-like base
     charge_power_w: 300.0
     voltage_empty_v: 23.0
     voltage_full_v: 28.8
-    dock_tolerance_m: 0.1
-    dock_yaw_tolerance_rad: 0.2
-
-laser:                           # Hokuyo UST-10LX; for a URG-04LX use 683 beams, 240 deg, 4-5.6 m
-  num_beams: 1081
-  fov_rad: 4.71238898038469
-  range_min_m: 0.06
-  range_max_m: 10.0
-  noise_sigma_m: 0.01
-  scan_period_s: 0.025
-  mount_x_m: 0.15
-  mount_y_m: 0.0
-  mount_yaw_rad: 0.0
+  laser_noise_sigma_m: 0.01      # Gaussian range noise of the simulated laser

@@ -3,8 +3,11 @@
 # On the robot, set driver.laser for its scanner: e.g. a URG-04LX on USB is
 #   {kind: scip, transport: serial, device: /dev/ttyACM0, range_max_m: 4.0}
 # and the SCITOS-G5's S300 is {kind: s300, transport: serial, device: ..., baudrate: 500000}.
+# The robot's limits, footprint and laser come from its description, `robot:` (default
+# configs/robots/scitos_g5.yaml); the driver clamps cmd_vel to its limits.
 # Run: fremen-nav up configs/sim.yaml
 namespace: robot
+utc_offset_s: 0         # the world's time zone, as in office.yaml: what a naive ISO time means
 use_sim_time: true
 log_level: info
 zenoh:
@@ -47,10 +50,6 @@ nodes:
       # cluster: 1                      # SCIP MD cluster count (scip only)
       # read_timeout_s: 0.02
       # s300_inverted: false            # the S300 is mounted upside down
-    limits:
-      max_speed_mps: 0.6
-      max_reverse_speed_mps: 0.3
-      max_yaw_rate_radps: 1.0
     watchdog_timeout_s: 0.5
     reconnect_initial_s: 0.1
     reconnect_max_s: 2.0

@@ -4,6 +4,7 @@
 #   fremen-nav map from-sim --out out/office_map.yaml
 # then:  fremen-nav up configs/sim_nav.yaml
 namespace: robot
+utc_offset_s: 0         # the world's time zone, as in office.yaml: what a naive ISO time means
 use_sim_time: true
 log_level: info
 zenoh:
@@ -46,10 +47,6 @@ nodes:
       # cluster: 1                      # SCIP MD cluster count (scip only)
       # read_timeout_s: 0.02
       # s300_inverted: false            # the S300 is mounted upside down
-    limits:
-      max_speed_mps: 0.6
-      max_reverse_speed_mps: 0.3
-      max_yaw_rate_radps: 1.0
     watchdog_timeout_s: 0.5
     reconnect_initial_s: 0.1
     reconnect_max_s: 2.0

@@ -4,6 +4,7 @@
 #   fremen-nav map from-sim --out out/office.yaml
 # Run: fremen-nav up configs/sim_patrol.yaml
 namespace: robot
+utc_offset_s: 0         # the world's time zone, as in office.yaml: what a naive ISO time means
 use_sim_time: true
 log_level: info
 zenoh:
@@ -21,7 +22,6 @@ nodes:
   driver:
     can: {interface: socketcand, channel: vcan0, host: 127.0.0.1, port: 29536}
     laser: {kind: scip, transport: tcp, host: 127.0.0.1, port: 10940, range_max_m: 10.0}
-    limits: {max_speed_mps: 0.6, max_reverse_speed_mps: 0.3, max_yaw_rate_radps: 1.0}
 
   map_server:
     grid_path: out/office.fremen

@@ -8,6 +8,9 @@
   another host's) *and* a base that reports itself clear releases it.
 * :class:`BaseDriverCore` combines them with odometry pairing: frames in, the velocity
   frame to send and the odometry/battery/state to publish out.
+* :func:`supply_status`: what the battery reports as (charging, full, discharging).
+
+The connection to the bus around them is :mod:`drivers.base_link`.
 
 Units: m, rad, m/s, rad/s, seconds (whatever clock the caller uses, consistently).
 """
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 from drivers.scitos_can import (
     BatteryStatus,
@@ -34,9 +38,11 @@ __all__ = [
     "BaseStatus",
     "CmdVelWatchdog",
     "EStopLatch",
+    "FrameOutputs",
     "OdometrySample",
     "clamp_twist",
     "motor_status_bits",
+    "supply_status",
 ]
 
 
@@ -171,10 +177,25 @@ def motor_status_bits(s: MotorStatus) -> int:
 
 
 @dataclass
-class _Outputs:
+class FrameOutputs:
+    """What one frame from the bus gives to publish."""
+
     odometry: list[OdometrySample] = field(default_factory=list)
     battery: BatteryStatus | None = None
     status_changed: bool = False
+
+
+SupplyStatus = Literal["charging", "full", "discharging"]
+
+
+def supply_status(battery: BatteryStatus, docked: bool) -> SupplyStatus:
+    """The battery's state as ``sensor_msgs/BatteryState`` reports it: full only when it
+    reads 100 % on the dock and is not charging."""
+    if battery.charging:
+        return "charging"
+    if battery.percent >= 100 and docked:
+        return "full"
+    return "discharging"
 
 
 class BaseDriverCore:
@@ -222,9 +243,9 @@ class BaseDriverCore:
         self.watchdog.command(c[0], c[1], now_s, wall_s)
         return c
 
-    def on_frame(self, msg: ScitosMessage, now_s: float) -> _Outputs:
+    def on_frame(self, msg: ScitosMessage, now_s: float) -> FrameOutputs:
         """A decoded frame from the bus; returns what there is to publish."""
-        out = _Outputs()
+        out = FrameOutputs()
         if isinstance(msg, OdometryPose):
             self._pose = msg
         elif isinstance(msg, OdometryVelocity):
@@ -247,6 +268,11 @@ class BaseDriverCore:
         elif isinstance(msg, EmergencyStopReset) and msg.reset:
             self.estop.request_reset()
         return out
+
+    @property
+    def reported_status(self) -> BaseStatus | None:
+        """The state to report, or None before the base's first motor status."""
+        return None if self.motor is None else self.status
 
     def request_estop_reset(self) -> None:
         self.estop.request_reset()

@@ -93,11 +93,11 @@ def cmd_map_predict(args: argparse.Namespace) -> int:
 
 
 def cmd_map_from_sim(args: argparse.Namespace) -> int:
-    from drivers.sim.world import default_config_path, load_world
     from fremen import mapio
     from nodes.runtime.timebase import parse_time
+    from nodes.runtime.worldfile import load_world
 
-    world = load_world(args.world or default_config_path())
+    world = load_world(args.world)
     t = parse_time(args.at, world.utc_offset_s) if args.at else world.start_time_s
     origin, shape = world.grid_geometry(args.resolution, margin_m=args.margin)
     cells = world.rasterise(t, args.resolution, origin, shape)

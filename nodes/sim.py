@@ -1,25 +1,28 @@
 """The sim node: the office and the robot's hardware, as the driver sees them.
 
-Runs :class:`drivers.sim.devices.SimulatedRobot` (world, diff-drive physics, ray-cast
-laser) against the wall clock at ``real_time_factor`` from a configured start date, and
-serves the emulated devices on loopback: the SCITOS base over socketcand on ``can_port``
-and a UST-10LX over SCIP 2.0 on ``laser_port``. Publishes ``{ns}/clock`` and
-``{ns}/ground_truth`` every tick. When ``warp_when_docked_s`` is set, the world jumps that
-far ahead whenever the robot has stood idle on the dock for ``warp_idle_s``.
+Runs :class:`drivers.sim.robot.SimulatedRobot` (world, diff-drive physics, ray-cast
+laser), paced by :class:`drivers.sim.runner.SimRunner` against the wall clock at
+``real_time_factor`` from a configured start date, and serves the emulated devices on
+loopback: the SCITOS base over socketcand on ``can_port`` and a UST-10LX over SCIP 2.0 on
+``laser_port``. The base's limits and footprint and the laser's mount and geometry are
+the robot description's; the world file adds the simulation-only parameters. Publishes
+``{ns}/clock`` and ``{ns}/ground_truth`` every tick.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
 
-from drivers.sim.devices import DevicePorts, SimulatedRobot
 from drivers.sim.raycast import Pose2D
-from drivers.sim.world import load_config
+from drivers.sim.robot import DevicePorts, SimulatedRobot
+from drivers.sim.runner import RunnerConfig, SimRunner
 from nodes.runtime import keys, messages
-from nodes.runtime.config import StackConfig
+from nodes.runtime.config import ConfigError, StackConfig
 from nodes.runtime.node import Node
+from nodes.runtime.robot import load_robot
+from nodes.runtime.timebase import TimeFormatError, parse_time
+from nodes.runtime.worldfile import read_world_file, sim_config
 
 
 @dataclass(frozen=True)
@@ -27,9 +30,9 @@ class SimNodeConfig:
     """Settings of the sim node (``nodes.sim`` in a stack config).
 
     Attributes:
-        world_path: the world file (walls, schedules, robot, laser).
-        start_time: ISO 8601 sim start; naive means the world's local time. Default: the
-            world file's ``start``.
+        world_path: the world file (walls, schedules, the simulator's own parameters).
+        start_time: ISO 8601 sim start; naive means the world's (and the stack's) local
+            time. Default: the world file's ``start``.
         real_time_factor: sim seconds per wall second.
         seed: odometry and range noise seed (the world's schedules have their own).
         can_port, can_channel: the socketcand server (loopback) and its CAN channel name.
@@ -58,45 +61,51 @@ class SimNodeConfig:
     laser_drop_period_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.real_time_factor > 0:
-            raise ValueError("real_time_factor must be positive")
         if not self.tick_period_s > 0:
             raise ValueError("tick_period_s must be positive")
-        if self.warp_when_docked_s < 0 or self.laser_drop_period_s < 0:
-            raise ValueError("warp_when_docked_s and laser_drop_period_s must be >= 0")
+        self.runner()  # validates the pacing settings
+
+    def runner(self) -> RunnerConfig:
+        return RunnerConfig(self.real_time_factor, self.warp_when_docked_s, self.warp_idle_s,
+                            self.laser_drop_period_s)
 
 
-def parse_start(text: str, utc_offset_s: float) -> float:
-    """Unix seconds of an ISO 8601 time; naive times are in the world's local time."""
-    t = datetime.fromisoformat(text)
-    if t.tzinfo is None:
-        t = t.replace(tzinfo=timezone(timedelta(seconds=utc_offset_s)))
-    return t.timestamp()
+def build_robot(stack: StackConfig, cfg: SimNodeConfig) -> SimulatedRobot:
+    """The simulated robot of ``cfg``'s world and the stack's robot description; refuses
+    a world whose time zone is not the stack's (naive times would differ between nodes)."""
+    wf = read_world_file(cfg.world_path)
+    world = wf.world
+    if world.utc_offset_s != stack.utc_offset_s:
+        raise ConfigError(
+            f"{wf.source}: world.utc_offset_s is {world.utc_offset_s:g} but {stack.source} "
+            f"has utc_offset_s {stack.utc_offset_s:g}; a naive time would mean different "
+            "instants to the sim and the other nodes, so set them equal")
+    start = None
+    if cfg.start_time:
+        try:
+            start = parse_time(cfg.start_time, world.utc_offset_s)
+        except TimeFormatError as exc:
+            raise ConfigError(f"{stack.source}: nodes.sim.start_time: {exc}") from None
+    return SimulatedRobot(
+        sim_config(world, wf.sim, load_robot(stack.robot)),
+        start_time_s=start,
+        seed=cfg.seed,
+        ports=DevicePorts(cfg.can_port, cfg.can_channel, cfg.laser_port),
+        start_pose=Pose2D(*cfg.start_pose) if cfg.start_pose else None,
+        cmd_timeout_s=cfg.cmd_timeout_s,
+    )
 
 
 class SimNode(Node):
     def __init__(self, stack: StackConfig, cfg: SimNodeConfig, name: str = "sim") -> None:
-        world_cfg = load_config(cfg.world_path)
-        start = (parse_start(cfg.start_time, world_cfg.world.utc_offset_s)
-                 if cfg.start_time else None)
-        self.sim = SimulatedRobot(
-            world_cfg,
-            start_time_s=start,
-            seed=cfg.seed,
-            ports=DevicePorts(cfg.can_port, cfg.can_channel, cfg.laser_port),
-            start_pose=Pose2D(*cfg.start_pose) if cfg.start_pose else None,
-            cmd_timeout_s=cfg.cmd_timeout_s,
-        )
+        # The devices come up (or the config is refused) before the node joins Zenoh.
+        self.sim = build_robot(stack, cfg)
         super().__init__(name, stack)
         self.cfg = cfg
         self.clock_pub = self.publisher(keys.CLOCK)
         self.gt_pub = self.publisher(keys.GROUND_TRUTH)
         self.clock_cls = messages.msg_class("rosgraph_msgs/msg/Clock")
         self.pose_cls = messages.msg_class("geometry_msgs/msg/PoseStamped")
-        self.idle_since: float | None = None
-        self.next_drop_t = (self.sim.t_s + cfg.laser_drop_period_s
-                            if cfg.laser_drop_period_s > 0 else None)
-        self.warps = 0
         self.log.info("socketcand on 127.0.0.1:%d (%s), SCIP on 127.0.0.1:%d, rtf %.1f",
                       self.sim.can.port if self.sim.can else 0, cfg.can_channel,
                       self.sim.laser.port if self.sim.laser else 0, cfg.real_time_factor)
@@ -109,46 +118,22 @@ class SimNode(Node):
         self.gt_pub.put(self.pose_cls(header=messages.header(t, "map"),
                                       pose=messages.pose(p.x_m, p.y_m, p.yaw_rad)))
 
-    def maybe_warp(self) -> float:
-        cfg, r = self.cfg, self.sim
-        if cfg.warp_when_docked_s <= 0:
-            return 0.0
-        if not r.docked_idle():
-            self.idle_since = None
-            return 0.0
-        if self.idle_since is None:
-            self.idle_since = r.t_s
-        if r.t_s - self.idle_since >= cfg.warp_idle_s and r.warp(cfg.warp_when_docked_s):
-            self.warps += 1
-            self.idle_since = r.t_s
-            self.log.info("warped %.0f s ahead while docked", cfg.warp_when_docked_s)
-            return cfg.warp_when_docked_s
-        return 0.0
-
     def loop(self) -> None:
-        cfg, r = self.cfg, self.sim
-        wall0, sim0 = time.monotonic(), r.t_s
-        report_at = wall0 + 10.0
-        report_sim, report_wall = r.t_s, wall0
+        # The sim is the clock's source, so it paces itself on the wall clock: a fixed
+        # tick rate that absorbs each tick's work, not a timer on the node's clock.
+        runner = SimRunner(self.sim, self.cfg.runner(), time.monotonic())
         while not self.stopping:
             tick_start = time.monotonic()
-            target = sim0 + (tick_start - wall0) * cfg.real_time_factor
-            r.advance_to(target, max_steps=max(1, int(5.0 / r.cfg.base.drive.step_s)))
-            if target - r.t_s > 1.0:
-                # Cannot keep up: run as fast as possible rather than spiral.
-                wall0, sim0 = tick_start, r.t_s
-            sim0 += self.maybe_warp()
-            if self.next_drop_t is not None and r.t_s >= self.next_drop_t:
-                if r.laser is not None:
-                    r.laser.drop_clients()
-                self.next_drop_t = r.t_s + cfg.laser_drop_period_s
+            tick = runner.tick(tick_start)
+            if tick.warped_s:
+                self.log.info("warped %.0f s ahead while docked", tick.warped_s)
+            if tick.drop_laser:
+                self.sim.drop_laser_clients()
                 self.log.info("fault injection: dropped the laser's TCP clients")
             self.publish()
-            if tick_start >= report_at:
-                rtf = (r.t_s - report_sim) / (tick_start - report_wall)
-                self.log.info("sim time %.1f, achieved real-time factor %.1f", r.t_s, rtf)
-                report_at, report_sim, report_wall = tick_start + 10.0, r.t_s, tick_start
-            self._stop.wait(max(0.0, cfg.tick_period_s - (time.monotonic() - tick_start)))
+            if tick.report is not None:
+                self.log.info("sim time %.1f, achieved real-time factor %.1f", *tick.report)
+            self._stop.wait(max(0.0, self.cfg.tick_period_s - (time.monotonic() - tick_start)))
 
     def close(self) -> None:
         super().close()

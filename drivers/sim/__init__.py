@@ -1,8 +1,12 @@
-"""The pure core of the simulated office: world, schedules, laser ray-caster, base physics.
+"""The simulated office and robot: world, schedules, laser ray-caster, base physics, and
+the emulated devices.
 
-No I/O beyond reading the world file, no clock and no global random state: times and
-generators (or seeds) are always arguments. The device emulators and the sim node build on
-these modules.
+The modules exported here are pure: no I/O, no clock and no global random state; times
+and generators (or seeds) are always arguments. The devices are pure state machines too
+(:mod:`~drivers.sim.base_device`, :mod:`~drivers.sim.scip_device`,
+:mod:`~drivers.sim.s300_device`); :mod:`~drivers.sim.transports` and
+:mod:`~drivers.sim.lasers` put them on loopback sockets and pseudo-terminals, and
+:mod:`~drivers.sim.robot` ties them to the world for the sim node.
 """
 
 from drivers.sim.physics import (
@@ -31,13 +35,10 @@ from drivers.sim.schedule import (
     slot_uniform,
 )
 from drivers.sim.world import (
-    ConfigError,
     SimConfig,
     World,
     WorldState,
-    default_config_path,
-    load_config,
-    load_world,
+    make_world,
     rasterise_segments,
 )
 
@@ -47,7 +48,6 @@ __all__ = [
     "BatteryConfig",
     "BinarySchedule",
     "ChoiceSchedule",
-    "ConfigError",
     "DiffDriveConfig",
     "LaserConfig",
     "OdometryNoise",
@@ -62,12 +62,10 @@ __all__ = [
     "battery_current_a",
     "battery_voltage_v",
     "cast",
-    "default_config_path",
     "footprint_clearance_m",
     "laser_pose",
-    "load_config",
-    "load_world",
     "local_day_and_hour",
+    "make_world",
     "object_id",
     "rasterise_segments",
     "reset_stop",

@@ -7,28 +7,21 @@ people are small polygons. :meth:`World.segments_at` gives every obstacle segmen
 at a Unix time, and :meth:`World.rasterise` turns that into a ground-truth
 ``nav_msgs/OccupancyGrid`` raster, the oracle for the mapper and the map server.
 
-The world is loaded from a YAML file (``configs/office.yaml``) by :func:`load_world` or,
-with the robot and laser settings, :func:`load_config`. Loading is strict: an unknown key
-raises :class:`ConfigError` naming the key and the file.
+Built from typed values by :func:`make_world`; reading a world file
+(``configs/office.yaml``) is the nodes layer's job (:mod:`nodes.runtime.worldfile`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timedelta, timezone
-from pathlib import Path
-from typing import Any, get_type_hints
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from drivers.sim.physics import BaseConfig, BatteryConfig, DiffDriveConfig, OdometryNoise
+from drivers.sim.physics import BaseConfig
 from drivers.sim.raycast import LaserConfig, Pose2D
 from drivers.sim.schedule import (
-    DAY_NAMES,
     BinarySchedule,
     ChoiceSchedule,
     OpenProbability,
@@ -41,10 +34,10 @@ from drivers.sim.schedule import (
 
 __all__ = [
     "FREE",
+    "FRONTS",
     "OCCUPIED",
     "UNKNOWN",
     "Chair",
-    "ConfigError",
     "Cupboard",
     "Door",
     "Person",
@@ -52,9 +45,10 @@ __all__ = [
     "SimConfig",
     "World",
     "WorldState",
-    "default_config_path",
-    "load_config",
-    "load_world",
+    "box_segments",
+    "cupboard_parts",
+    "make_world",
+    "path_length_m",
     "rasterise_segments",
 ]
 
@@ -69,10 +63,6 @@ XY = tuple[float, float]
 # Outline vertices of a person: an octagon is round enough for a laser at 0.25 rad/beam
 # spacing at several metres, and cheap to cast against.
 _PERSON_SIDES = 8
-
-
-class ConfigError(ValueError):
-    """A world file that does not match the schema."""
 
 
 # --------------------------------------------------------------------------- objects
@@ -233,7 +223,7 @@ def _table_stack(profiles: Sequence[OpenProbability]) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, eq=False)
 class World:
-    """The office at any time. Build with :func:`load_world`.
+    """The office at any time. Build with :func:`make_world`.
 
     ``start_time_s`` is the Unix time the simulation starts at; local time of day is
     ``t_s + utc_offset_s``. ``seed`` drives every schedule. ``bounds_m`` is the building's
@@ -459,341 +449,84 @@ class World:
         )
 
 
-# --------------------------------------------------------------------------- loading
+# --------------------------------------------------------------------------- building
 
 
 @dataclass(frozen=True, eq=False)
 class SimConfig:
-    """A world file in full: the world, the robot base and the laser."""
+    """Everything the simulator runs: the world, the robot base's model and the laser."""
 
     world: World
     base: BaseConfig
     laser: LaserConfig
 
 
-class _Ctx:
-    """Where in which file a value is, for error messages."""
-
-    def __init__(self, file: str, path: str = "") -> None:
-        self.file = file
-        self.path = path
-
-    def sub(self, key: str | int) -> _Ctx:
-        part = f"[{key}]" if isinstance(key, int) else (f".{key}" if self.path else key)
-        return _Ctx(self.file, self.path + part)
-
-    def error(self, msg: str) -> ConfigError:
-        where = self.path or "top level"
-        return ConfigError(f"{self.file}: {where}: {msg}")
+FRONTS = ("north", "south", "east", "west")
 
 
-def _mapping(
-    value: Any, ctx: _Ctx, required: Sequence[str], optional: Sequence[str] = ()
-) -> dict[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ctx.error(f"expected a mapping, got {type(value).__name__}")
-    allowed = set(required) | set(optional)
-    for key in value:
-        if key not in allowed:
-            raise ctx.error(f"unknown key {key!r} (allowed: {', '.join(sorted(allowed))})")
-    for key in required:
-        if key not in value:
-            raise ctx.error(f"missing required key {key!r}")
-    return dict(value)
+def box_segments(rect_m: Rect) -> NDArray[np.float64]:
+    """The four sides of an axis-aligned box ``(xmin, ymin, xmax, ymax)``: south, east,
+    north, west."""
+    return _rect_segments(rect_m)
 
 
-def _list(value: Any, ctx: _Ctx) -> list[Any]:
-    if not isinstance(value, list):
-        raise ctx.error(f"expected a list, got {type(value).__name__}")
-    return value
-
-
-def _floats(value: Any, n: int, ctx: _Ctx) -> tuple[float, ...]:
-    if not isinstance(value, list | tuple) or len(value) != n:
-        raise ctx.error(f"expected a list of {n} numbers, got {value!r}")
-    try:
-        return tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ctx.error(f"expected numbers, got {value!r}") from None
-
-
-def _four(value: Any, ctx: _Ctx) -> tuple[float, float, float, float]:
-    a, b, c, d = _floats(value, 4, ctx)
-    return (a, b, c, d)
-
-
-def _two(value: Any, ctx: _Ctx) -> XY:
-    a, b = _floats(value, 2, ctx)
-    return (a, b)
-
-
-def _number(value: Any, ctx: _Ctx) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ctx.error(f"expected a number, got {value!r}")
-    return float(value)
-
-
-def _dataclass(cls: type[Any], value: Any, ctx: _Ctx) -> Any:
-    """Build a frozen config dataclass from a mapping, rejecting unknown keys."""
-    if value is None:
-        return cls()
-    names = [f.name for f in dataclasses.fields(cls)]
-    data = _mapping(value, ctx, (), names)
-    hints = get_type_hints(cls)
-    kwargs: dict[str, Any] = {}
-    for key, raw in data.items():
-        kind = hints[key]
-        if kind is bool:
-            if not isinstance(raw, bool):
-                raise ctx.sub(key).error(f"expected true or false, got {raw!r}")
-            kwargs[key] = raw
-        elif kind is int:
-            if isinstance(raw, bool) or not isinstance(raw, int):
-                raise ctx.sub(key).error(f"expected an integer, got {raw!r}")
-            kwargs[key] = raw
-        else:
-            kwargs[key] = _number(raw, ctx.sub(key))
-    try:
-        return cls(**kwargs)
-    except ValueError as exc:
-        raise ctx.error(str(exc)) from None
-
-
-def _profile(value: Any, ctx: _Ctx) -> OpenProbability:
-    data = _mapping(value, ctx, ("weekday",), ("weekend", *DAY_NAMES))
-    days = {k: v for k, v in data.items() if k in DAY_NAMES}
-    try:
-        return OpenProbability.from_steps(
-            data["weekday"], data.get("weekend"), days, where=f"{ctx.file}: {ctx.path}"
-        )
-    except (TypeError, ValueError) as exc:
-        raise ctx.error(str(exc)) from None
-
-
-def _profile_ref(value: Any, profiles: Mapping[str, OpenProbability], ctx: _Ctx) -> OpenProbability:
-    if not isinstance(value, str) or value not in profiles:
-        raise ctx.error(f"unknown profile {value!r} (defined: {', '.join(sorted(profiles))})")
-    return profiles[value]
-
-
-def _start_time(value: Any, utc_offset_s: float, ctx: _Ctx) -> float:
-    if isinstance(value, datetime):
-        start = value
-    elif isinstance(value, str):
-        try:
-            start = datetime.fromisoformat(value)
-        except ValueError:
-            raise ctx.error(f"not an ISO 8601 date and time: {value!r}") from None
-    else:
-        raise ctx.error(f"expected an ISO 8601 date and time, got {value!r}")
-    tz = timezone(timedelta(seconds=utc_offset_s))
-    if start.tzinfo is None:
-        start = start.replace(tzinfo=tz)
-    elif start.utcoffset() != timedelta(seconds=utc_offset_s):
-        raise ctx.error(f"offset of {value!r} disagrees with utc_offset_s = {utc_offset_s}")
-    return start.timestamp()
-
-
-_FRONTS = ("north", "south", "east", "west")
-
-
-def _cupboard_geometry(rect: Rect, front: str) -> tuple[NDArray[np.float64], Segment]:
-    sides = _rect_segments(rect)  # south, east, north, west
-    i = {"south": 0, "east": 1, "north": 2, "west": 3}[front]
+def cupboard_parts(
+    cupboard: Cupboard, schedule: BinarySchedule
+) -> tuple[NDArray[np.float64], Door]:
+    """A cupboard's three fixed sides and its front, a :class:`Door` of the same name that
+    disappears when open."""
+    if cupboard.front not in FRONTS:
+        raise ValueError(f"cupboard front must be one of {FRONTS}, got {cupboard.front!r}")
+    sides = _rect_segments(cupboard.rect_m)
+    i = ("south", "east", "north", "west").index(cupboard.front)
     x0, y0, x1, y1 = (float(v) for v in sides[i])
-    return np.delete(sides, i, axis=0), (x0, y0, x1, y1)
+    door = Door(cupboard.name, (x0, y0, x1, y1), None, schedule, kind="cupboard")
+    return np.delete(sides, i, axis=0), door
 
 
-def _build(doc: Any, file: str) -> SimConfig:
-    top = _Ctx(file)
-    data = _mapping(
-        doc,
-        top,
-        ("world", "dock", "profiles", "walls"),
-        ("rooms", "boxes", "cupboards", "doors", "chairs", "people", "robot", "laser"),
-    )
-    wctx = top.sub("world")
-    w = _mapping(data["world"], wctx, ("name", "start", "bounds_m"), ("utc_offset_s", "seed"))
-    utc_offset_s = _number(w.get("utc_offset_s", 0), wctx.sub("utc_offset_s"))
-    seed = w.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise wctx.sub("seed").error(f"expected a non-negative integer, got {seed!r}")
-    start_s = _start_time(w["start"], utc_offset_s, wctx.sub("start"))
-    bounds = _four(w["bounds_m"], wctx.sub("bounds_m"))
+def path_length_m(path_m: Sequence[XY]) -> float:
+    """Length of a polyline, m."""
+    pts = np.asarray(path_m, dtype=np.float64).reshape(-1, 2)
+    return float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
 
-    dctx = top.sub("dock")
-    dock = Pose2D(*_floats(_mapping(data["dock"], dctx, ("pose",))["pose"], 3, dctx.sub("pose")))
 
-    pctx = top.sub("profiles")
-    if not isinstance(data["profiles"], Mapping):
-        raise pctx.error("expected a mapping of profile names")
-    profiles = {str(k): _profile(v, pctx.sub(str(k))) for k, v in data["profiles"].items()}
-
-    static: list[NDArray[np.float64]] = []
-    wl = top.sub("walls")
-    static.append(np.array([_four(s, wl.sub(i)) for i, s in enumerate(_list(data["walls"], wl))]))
-
-    names: set[str] = set()
-
-    def claim(name: Any, ctx: _Ctx) -> str:
-        if not isinstance(name, str) or not name:
-            raise ctx.error(f"expected a non-empty name, got {name!r}")
-        if name in names:
-            raise ctx.error(f"duplicate object name {name!r}")
-        names.add(name)
-        return name
-
-    rooms = []
-    rctx = top.sub("rooms")
-    for i, r in enumerate(_list(data.get("rooms", []), rctx)):
-        r = _mapping(r, rctx.sub(i), ("name", "rect_m"))
-        rooms.append(Room(str(r["name"]), _four(r["rect_m"], rctx.sub(i).sub("rect_m"))))
-
-    bctx = top.sub("boxes")
-    for i, b in enumerate(_list(data.get("boxes", []), bctx)):
-        b = _mapping(b, bctx.sub(i), ("name", "rect_m"))
-        static.append(_rect_segments(_four(b["rect_m"], bctx.sub(i).sub("rect_m"))))
-        claim(b["name"], bctx.sub(i).sub("name"))
-
-    doors: list[Door] = []
-    cupboards: list[Cupboard] = []
-    if "cupboards" in data:
-        cctx = top.sub("cupboards")
-        c = _mapping(data["cupboards"], cctx, ("profile", "items"), ("slot_s",))
-        sched = BinarySchedule(
-            _profile_ref(c["profile"], profiles, cctx.sub("profile")),
-            _number(c.get("slot_s", 1200.0), cctx.sub("slot_s")),
-        )
-        ictx = cctx.sub("items")
-        for i, item in enumerate(_list(c["items"], ictx)):
-            it = _mapping(item, ictx.sub(i), ("name", "rect_m", "front"))
-            name = claim(it["name"], ictx.sub(i).sub("name"))
-            if it["front"] not in _FRONTS:
-                raise ictx.sub(i).sub("front").error(f"expected one of {_FRONTS}")
-            rect = _four(it["rect_m"], ictx.sub(i).sub("rect_m"))
-            body, front = _cupboard_geometry(rect, it["front"])
-            static.append(body)
-            cupboards.append(Cupboard(name, rect, it["front"]))
-            doors.append(Door(name, front, None, sched, kind="cupboard"))
-
-    octx = top.sub("doors")
-    for i, item in enumerate(_list(data.get("doors", []), octx)):
-        ctx = octx.sub(i)
-        d = _mapping(item, ctx, ("name", "closed_m", "profile"), ("open_m", "slot_s"))
-        opened = d.get("open_m")
-        doors.append(
-            Door(
-                claim(d["name"], ctx.sub("name")),
-                _four(d["closed_m"], ctx.sub("closed_m")),
-                None if opened is None else _four(opened, ctx.sub("open_m")),
-                BinarySchedule(
-                    _profile_ref(d["profile"], profiles, ctx.sub("profile")),
-                    _number(d.get("slot_s", 900.0), ctx.sub("slot_s")),
-                ),
-            )
-        )
-
-    chairs: list[Chair] = []
-    hctx = top.sub("chairs")
-    for i, item in enumerate(_list(data.get("chairs", []), hctx)):
-        ctx = hctx.sub(i)
-        c = _mapping(item, ctx, ("name", "positions_m", "profile"), ("size_m", "slot_s"))
-        pos = tuple(
-            _two(p, ctx.sub("positions_m").sub(j))
-            for j, p in enumerate(_list(c["positions_m"], ctx.sub("positions_m")))
-        )
-        if not pos:
-            raise ctx.sub("positions_m").error("needs at least one position")
-        chairs.append(
-            Chair(
-                claim(c["name"], ctx.sub("name")),
-                pos,
-                _number(c.get("size_m", 0.5), ctx.sub("size_m")),
-                ChoiceSchedule(
-                    _profile_ref(c["profile"], profiles, ctx.sub("profile")),
-                    len(pos),
-                    _number(c.get("slot_s", 1800.0), ctx.sub("slot_s")),
-                ),
-            )
-        )
-
-    people: list[Person] = []
-    ectx = top.sub("people")
-    for i, item in enumerate(_list(data.get("people", []), ectx)):
-        ctx = ectx.sub(i)
-        p = _mapping(item, ctx, ("name", "paths_m", "profile"), ("radius_m", "speed_mps", "slot_s"))
-        paths = []
-        for j, path in enumerate(_list(p["paths_m"], ctx.sub("paths_m"))):
-            jctx = ctx.sub("paths_m").sub(j)
-            pts = tuple(_two(v, jctx.sub(k)) for k, v in enumerate(_list(path, jctx)))
-            if len(pts) < 2:
-                raise jctx.error("a path needs at least two points")
-            paths.append(pts)
-        if not paths:
-            raise ctx.sub("paths_m").error("needs at least one path")
-        lengths = tuple(
-            float(np.sum(np.hypot(*np.diff(np.asarray(pth), axis=0).T))) for pth in paths
-        )
-        try:
-            walks = WalkSchedule(
-                _profile_ref(p["profile"], profiles, ctx.sub("profile")),
-                lengths,
-                _number(p.get("speed_mps", 1.0), ctx.sub("speed_mps")),
-                _number(p.get("slot_s", 1800.0), ctx.sub("slot_s")),
-            )
-        except ValueError as exc:
-            raise ctx.error(str(exc)) from None
-        people.append(
-            Person(
-                claim(p["name"], ctx.sub("name")),
-                _number(p.get("radius_m", 0.25), ctx.sub("radius_m")),
-                tuple(paths),
-                walks,
-            )
-        )
-
-    robot = _mapping(
-        data.get("robot") or {}, top.sub("robot"), (), ("drive", "odometry", "battery")
-    )
-    base = BaseConfig(
-        drive=_dataclass(DiffDriveConfig, robot.get("drive"), top.sub("robot").sub("drive")),
-        odometry=_dataclass(OdometryNoise, robot.get("odometry"), top.sub("robot").sub("odometry")),
-        battery=_dataclass(BatteryConfig, robot.get("battery"), top.sub("robot").sub("battery")),
-    )
-    laser = _dataclass(LaserConfig, data.get("laser"), top.sub("laser"))
-
-    world = World(
-        name=str(w["name"]),
-        start_time_s=start_s,
+def make_world(
+    *,
+    name: str,
+    start_time_s: float,
+    utc_offset_s: float,
+    seed: int,
+    bounds_m: Rect,
+    dock: Pose2D,
+    walls: Sequence[Segment],
+    rooms: Sequence[Room] = (),
+    boxes: Sequence[Rect] = (),
+    cupboards: Sequence[tuple[Cupboard, BinarySchedule]] = (),
+    doors: Sequence[Door] = (),
+    chairs: Sequence[Chair] = (),
+    people: Sequence[Person] = (),
+) -> World:
+    """A :class:`World` from its parts: walls and box furniture become static segments,
+    each cupboard its fixed sides plus a front door (listed before ``doors``)."""
+    static = [np.asarray(walls, dtype=np.float64).reshape(-1, 4)]
+    static.extend(_rect_segments(b) for b in boxes)
+    all_doors: list[Door] = []
+    for c, schedule in cupboards:
+        body, front = cupboard_parts(c, schedule)
+        static.append(body)
+        all_doors.append(front)
+    all_doors.extend(doors)
+    return World(
+        name=name,
+        start_time_s=start_time_s,
         utc_offset_s=utc_offset_s,
         seed=seed,
-        bounds_m=bounds,
+        bounds_m=bounds_m,
         dock=dock,
         rooms=tuple(rooms),
         static_segments=np.concatenate(static, axis=0),
-        doors=tuple(doors),
-        cupboards=tuple(cupboards),
+        doors=tuple(all_doors),
+        cupboards=tuple(c for c, _ in cupboards),
         chairs=tuple(chairs),
         people=tuple(people),
     )
-    return SimConfig(world=world, base=base, laser=laser)
-
-
-def load_config(path: str | Path) -> SimConfig:
-    """Load a world file strictly: world, robot base and laser settings."""
-    p = Path(path)
-    try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from None
-    return _build(doc, str(p))
-
-
-def load_world(path: str | Path) -> World:
-    """Load only the world from a world file (see :func:`load_config`)."""
-    return load_config(path).world
-
-
-def default_config_path() -> Path:
-    """``configs/office.yaml`` in the source tree."""
-    return Path(__file__).resolve().parents[2] / "configs" / "office.yaml"

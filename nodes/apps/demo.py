@@ -9,8 +9,8 @@ anomaly gate must reject. Then it asks ``{ns}/map/predict`` for the following we
 scores the FreMEn, averaged and static models against the ground truth on the cells
 that change, and writes PNGs of the predictions.
 
-Later issues replace the rasterised patrol maps with the real sim → driver →
-localiser → mapper chain; the map-server side stays as it is.
+The patrol maps are rasterised ground truth rather than the output of the sim → driver
+→ localiser → mapper chain, so the demo measures the map server alone.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import numpy as np
 import yaml
 import zenoh
 
-from drivers.sim.world import default_config_path, load_config
 from fremen import mapio
 from nodes.runtime import keys, messages
 from nodes.runtime.launcher import stack_process
 from nodes.runtime.node import call, free_tcp_port
+from nodes.runtime.worldfile import load_world
 
 RESOLUTION_M = 0.1
 PATROL_PERIOD_S = 2 * 3600.0
@@ -63,8 +63,7 @@ def run_demo(out: Path, days: int = 14) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for stale in [out / "office.fremen", *out.glob("office.fremen.hypotheses/*/*.map")]:
         stale.unlink(missing_ok=True)
-    sim = load_config(default_config_path())
-    world = sim.world
+    world = load_world()
     origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     cfg_path = _stack_config(out, endpoint, shape, origin)

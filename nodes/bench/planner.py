@@ -31,10 +31,10 @@ def shared_maps_dir() -> Path:
 
 def office_map_yaml(out_dir: Path, resolution_m: float = 0.05) -> Path:
     """The simulated office at its start time as a map_server map in ``out_dir``."""
-    from drivers.sim.world import default_config_path, load_config
     from fremen import mapio
+    from nodes.runtime.worldfile import load_world
 
-    world = load_config(default_config_path()).world
+    world = load_world()
     origin, shape = world.grid_geometry(resolution_m, 1.0)
     cells = world.rasterise(world.start_time_s, resolution_m, origin, shape)
     # free_thresh 0.196 keeps the unknown grey (205) unknown on reload.

@@ -28,10 +28,10 @@ import yaml
 
 from drivers import ports, scip
 from drivers.scitos_can import ScitosCodec
-from drivers.sim.devices import SocketcandServer
 from drivers.sim.raycast import scan
-from drivers.sim.world import default_config_path, load_config
+from drivers.sim.transports import SocketcandServer
 from fremen.storage import atomic_write_bytes
+from nodes.runtime.worldfile import default_world_path, load_sim_config
 
 
 def _free_port() -> int:
@@ -41,7 +41,7 @@ def _free_port() -> int:
 
 
 def bench_raycast(n: int) -> float:
-    cfg = load_config(default_config_path())
+    cfg = load_sim_config()
     w = cfg.world
     rng = np.random.default_rng(0)
     poses = [(0.55 + 38.0 * k / n, 9.75, 0.1 * k) for k in range(n)]
@@ -117,7 +117,7 @@ def bench_rtf(duration_s: float) -> float:
         "log_level": "warning",
         "zenoh": {"router_listen": [f"tcp/127.0.0.1:{zport}"]},
         "nodes": {
-            "sim": {"world_path": str(default_config_path()), "real_time_factor": 1000.0,
+            "sim": {"world_path": str(default_world_path()), "real_time_factor": 1000.0,
                     "can_port": can_port, "laser_port": laser_port,
                     "start_pose": [5.0, 9.75, 0.0]},
             "driver": {"can": {"port": can_port}, "laser": {"port": laser_port}},

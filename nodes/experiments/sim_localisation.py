@@ -90,7 +90,7 @@ from scipy.spatial import cKDTree
 
 from drivers.sim.physics import BaseConfig, BaseState, reset_stop, step
 from drivers.sim.raycast import LaserConfig, Pose2D, laser_pose, scan
-from drivers.sim.world import OCCUPIED, UNKNOWN, SimConfig, World, default_config_path, load_config
+from drivers.sim.world import OCCUPIED, UNKNOWN, SimConfig, World
 from fremen.localisation import (
     LaserScan,
     MapGeometry,
@@ -106,6 +106,7 @@ from fremen.localisation import (
 from fremen.localisation.likelihood import LikelihoodField
 from fremen.mapping import OccupancyMapper
 from nodes.harness import Figure, format_table, write_json
+from nodes.runtime.worldfile import load_sim_config
 
 __all__ = [
     "CONVERGED_M",
@@ -771,7 +772,7 @@ def trial_figures(kind: str, results: Sequence[TrialResult], limit_m: float, sha
 
 def run(trials: int = 10, seed: int = 0, quick: bool = False) -> list[Figure]:
     """All four experiments; ``quick`` shortens the patrol and uses 3 trials."""
-    cfg = load_config(default_config_path())
+    cfg = load_sim_config()
     if quick:
         trials = min(trials, 3)
     patrol = run_patrol(cfg, seed, quick)

@@ -13,7 +13,7 @@ import pytest
 from drivers import ports, s300
 from drivers.laser import LaserScanData, open_serial_link
 from drivers.s300_reader import S300Reader, S300Session
-from drivers.sim.devices import SimulatedS300
+from drivers.sim.lasers import SimulatedS300
 from tests.helpers import wait_until
 
 

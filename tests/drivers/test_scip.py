@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -484,14 +483,3 @@ def test_meters_roundtrip_keeps_rep117() -> None:
     assert np.isnan(back[[0, 2, 7]]).all()
     assert np.isposinf(back[[1, 6]]).all()
     assert back[[3, 4, 5]] == pytest.approx([0.02, 1.234, 29.999])
-
-
-# ------------------------------------------------------------------ speed
-
-
-def test_decode_1081_steps_is_fast() -> None:
-    cmd = ScipCommand("GD", 0, 1080, 1)
-    block = scip.encode_scan_reply(cmd, np.random.default_rng(1).integers(20, 30000, 1081), 0)
-    per_call = min(timeit.repeat(lambda: scip.decode_reply(block), number=200, repeat=3)) / 200
-    # The target is 0.5 ms; the bound is loose so a busy CI machine does not flake.
-    assert per_call < 2e-3

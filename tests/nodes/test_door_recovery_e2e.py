@@ -27,13 +27,14 @@ import pytest
 import yaml
 import zenoh
 
-from drivers.sim.world import UNKNOWN, load_config, rasterise_segments
+from drivers.sim.world import UNKNOWN, rasterise_segments
 from fremen import mapio
 from nodes.runtime import keys, messages
 from nodes.runtime.config import load_stack
 from nodes.runtime.messages import goal_id_of
 from nodes.runtime.node import free_tcp_port, open_router, wait_for_nodes, zenoh_config
-from nodes.sim import parse_start
+from nodes.runtime.timebase import parse_time
+from nodes.runtime.worldfile import load_world
 
 REPO = Path(__file__).resolve().parents[2]
 NS = "door"
@@ -60,12 +61,13 @@ class Stack:
     """The node processes, a router, and a session that records the data."""
 
     def __init__(self, tmp: Path) -> None:
-        doc = yaml.safe_load((REPO / "configs" / "office.yaml").read_text())
-        doc["laser"]["scan_period_s"] = 0.05  # 20 Hz: a lighter load on a small CI box
-        world_path = tmp / "office.yaml"
-        world_path.write_text(yaml.safe_dump(doc))
-        self.world = world = load_config(world_path).world
-        self.t0 = parse_start(START_ISO, world.utc_offset_s)
+        robot = yaml.safe_load((REPO / "configs" / "robots" / "scitos_g5.yaml").read_text())
+        robot["laser"]["scan_period_s"] = 0.05  # 20 Hz: a lighter load on a small CI box
+        robot_path = tmp / "robot.yaml"
+        robot_path.write_text(yaml.safe_dump(robot))
+        world_path = REPO / "configs" / "office.yaml"
+        self.world = world = load_world(world_path)
+        self.t0 = parse_time(START_ISO, world.utc_offset_s)
         self.door = {d.name: i for i, d in enumerate(world.doors)}
 
         # The seed map: the office at t0, but with the fire door's leaf where it is when
@@ -90,8 +92,8 @@ class Stack:
 
         can_port, laser_port = free_tcp_port(), free_tcp_port()
         cfg = {
-            "namespace": NS, "use_sim_time": True, "log_level": "info",
-            "zenoh": {"router_listen": [f"tcp/127.0.0.1:{free_tcp_port()}"]},
+            "namespace": NS, "robot": str(robot_path), "use_sim_time": True,
+            "log_level": "info", "zenoh": {"router_listen": [f"tcp/127.0.0.1:{free_tcp_port()}"]},
             "nodes": {
                 "sim": {"world_path": str(world_path), "start_time": START_ISO,
                         "start_pose": list(START_POSE), "real_time_factor": RTF,

@@ -46,8 +46,13 @@ def free_port() -> int:
 class Stack:
     def __init__(self, tmp: Path) -> None:
         self.can_port, self.laser_port, zport = free_port(), free_port(), free_port()
+        robot = yaml.safe_load((REPO / "configs" / "robots" / "scitos_g5.yaml").read_text())
+        robot["limits"]["max_speed_mps"] = 0.4
+        robot_path = tmp / "robot.yaml"
+        robot_path.write_text(yaml.safe_dump(robot))
         cfg = {
             "namespace": NS,
+            "robot": str(robot_path),
             "use_sim_time": True,
             "zenoh": {"router_listen": [f"tcp/127.0.0.1:{zport}"]},
             "nodes": {
@@ -62,7 +67,6 @@ class Stack:
                 "driver": {
                     "can": {"interface": "socketcand", "port": self.can_port},
                     "laser": {"port": self.laser_port, "range_max_m": 10.0},
-                    "limits": {"max_speed_mps": 0.4},
                 },
             },
         }
@@ -171,12 +175,13 @@ def _speed(odom: Any) -> float:
 def test_cmd_vel_moves_robot_and_watchdog_stops_it(stack: Stack) -> None:
     x0 = stack.gt_x()
     odom0 = stack.latest["odom"].pose.pose.position.x
-    stack.drive_until(1.0, lambda: stack.gt_x() > x0 + 0.3)  # clamped to 0.4 m/s
+    stack.drive_until(1.0, lambda: stack.gt_x() > x0 + 0.3)  # clamped to the robot's 0.4 m/s
     t_last = stack.now()
     stack.cmd(1.0)
     odom = stack.latest["odom"]
     assert odom.pose.pose.position.x > odom0 + 0.2
-    # The driver clamped 1.0 m/s to 0.4; odometry's speed carries the wheel-noise model
+    # The driver clamped 1.0 m/s to the robot description's 0.4 (the sim's base limit is
+    # the same description's); odometry's speed carries the wheel-noise model
     # (scale error, per-step noise), so allow a margin that 1.0 m/s could never meet.
     assert _speed(odom) == pytest.approx(0.4, abs=0.1)
     # No more cmd_vel: the driver's watchdog commands zero 0.5 s after the last one, then
@@ -302,7 +307,7 @@ def test_driver_node_counts_unknown_can_ids_and_wrong_dlc_and_carries_on(
 @pytest.mark.parametrize("kind", ["urg04lx_serial", "s300_tcp", "s300_serial"])
 def test_driver_node_publishes_serial_urg_and_s300_scans(router: Any, endpoint: str,
                                                          kind: str) -> None:
-    from drivers.sim.devices import SerialScipLaser, SimulatedS300
+    from drivers.sim.lasers import SerialScipLaser, SimulatedS300
     from nodes.driver import LaserDriverConfig
     from nodes.runtime.config import ZenohConfig
 
@@ -382,3 +387,9 @@ def test_laser_config_keys_are_typed_and_unknown_ones_rejected(tmp_path: Path) -
                 {"transport": "serial", "device": ""}, {"baudrate": "fast"}):
         with pytest.raises(ConfigError):
             load(bad)
+    with pytest.raises(ConfigError, match=r"'lms' is not a registered laser \(registered: s300, scip\)"):
+        load({"kind": "lms"})
+    p = tmp_path / "limits.yaml"
+    p.write_text(yaml.safe_dump({"nodes": {"driver": {"limits": {"max_speed_mps": 0.4}}}}))
+    with pytest.raises(ConfigError, match="nodes.driver.limits"):  # the robot description's
+        load_stack(p).node_config("driver", DriverConfig)

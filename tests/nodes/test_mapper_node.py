@@ -29,7 +29,6 @@ import pytest
 import yaml
 import zenoh
 
-from drivers.sim.world import load_config
 from fremen import mapio
 from fremen.grid import FremenGrid
 from fremen.localisation.common import MapGeometry, relative
@@ -38,7 +37,8 @@ from nodes.mapper import MapperConfig, MapperNode
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig, load_stack
 from nodes.runtime.node import wait_for_nodes, zenoh_config
-from nodes.sim import parse_start
+from nodes.runtime.timebase import parse_time
+from nodes.runtime.worldfile import load_world
 from tests.helpers import REPO, launched, write_stack
 
 from .test_localiser_node import (
@@ -238,12 +238,14 @@ class EndToEnd:
     """sim + driver + map_server + localiser + mapper behind one ``fremen-nav up``."""
 
     def __init__(self, tmp: Path, endpoint: str) -> None:
-        world_doc = yaml.safe_load((REPO / "configs" / "office.yaml").read_text())
-        world_doc["laser"]["scan_period_s"] = 0.05  # 20 Hz: a lighter load on a small CI box
-        self.world_path = tmp / "office.yaml"
-        self.world_path.write_text(yaml.safe_dump(world_doc))
-        self.world = load_config(self.world_path).world
-        self.t0 = parse_start(START_ISO, self.world.utc_offset_s)
+        robot = yaml.safe_load((REPO / "configs" / "robots" / "scitos_g5.yaml").read_text())
+        robot["laser"]["scan_period_s"] = 0.05  # 20 Hz: a lighter load on a small CI box
+        robot["limits"]["max_speed_mps"] = 0.5
+        robot_path = tmp / "robot.yaml"
+        robot_path.write_text(yaml.safe_dump(robot))
+        self.world_path = REPO / "configs" / "office.yaml"
+        self.world = load_world(self.world_path)
+        self.t0 = parse_time(START_ISO, self.world.utc_offset_s)
         (ox, oy), self.shape = self.world.grid_geometry(RES, margin_m=1.0)
         # The office's walls lie on whole metres and half metres. On a grid whose cell
         # edges fall on them, a wall is the cell on either side of the edge, 50:50 for
@@ -261,15 +263,14 @@ class EndToEnd:
         can_port, laser_port = free_port(), free_port()
         laser = [0.15, 0.0, 0.0]
         doc = {
-            "namespace": NS, "use_sim_time": True, "log_level": "info",
-            "zenoh": {"router_listen": [endpoint]},
+            "namespace": NS, "robot": str(robot_path), "use_sim_time": True,
+            "log_level": "info", "zenoh": {"router_listen": [endpoint]},
             "nodes": {
                 "sim": {"world_path": str(self.world_path), "start_time": START_ISO,
                         "start_pose": list(START_POSE), "real_time_factor": 2.0,
                         "can_port": can_port, "laser_port": laser_port, "cmd_timeout_s": 30.0},
                 "driver": {"can": {"interface": "socketcand", "port": can_port},
-                           "laser": {"port": laser_port, "range_max_m": 10.0},
-                           "limits": {"max_speed_mps": 0.5}},
+                           "laser": {"port": laser_port, "range_max_m": 10.0}},
                 "map_server": {"grid_path": str(self.grid_path), "seed_map_yaml": str(seed_yaml),
                                "seed_time": f"{self.t0:.3f}", "publish_period_s": 2.0},
                 # The sim's odometry is good: nav2's default alphas (0.2) would make the

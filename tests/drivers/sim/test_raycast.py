@@ -1,8 +1,6 @@
-"""Ray-caster: hand-built geometry, properties, agreement with brute force, speed."""
+"""Ray-caster: hand-built geometry, properties, agreement with brute force."""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -10,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.sim.raycast import LaserConfig, Pose2D, cast, laser_pose, scan
-from drivers.sim.world import default_config_path, load_config
+from nodes.runtime.worldfile import load_sim_config
 
 HALF = 5.0
 SQUARE = np.array(
@@ -137,24 +135,13 @@ def test_laser_mount_offset() -> None:
     np.testing.assert_allclose(p, (1.0, 2.2, np.pi / 2 + 0.1), atol=1e-12)
 
 
-def test_office_scan_time_and_exactness() -> None:
-    sim = load_config(default_config_path())
+def test_office_scan_exactness() -> None:
+    sim = load_sim_config()
     world, ang = sim.world, sim.laser.angles()
     assert ang.size == 1081
-    rng = np.random.default_rng(3)
     poses = [(16.0, 9.75, 0.3), (5.0, 9.75, 0.0), (20.0, 15.0, 1.0), (25.0, 4.0, -2.0)]
     seg = world.segments_at(world.start_time_s + 8 * 3600.0)
     for pose in poses:
         r = cast(seg, pose, ang, 10.0)
         ref = brute_force(seg, pose, ang, 10.0)
         np.testing.assert_allclose(r, ref, rtol=1e-12)
-    times = []
-    for i in range(200):
-        pose = poses[i % len(poses)]
-        t0 = time.perf_counter()
-        cast(seg, (pose[0], pose[1], pose[2] + rng.uniform(-0.1, 0.1)), ang, 10.0)
-        times.append(time.perf_counter() - t0)
-    median_ms = 1e3 * float(np.median(times))
-    print(f"ray-cast 1081 beams, {len(seg)} segments: {median_ms:.3f} ms median")
-    # Target is 1 ms; leave headroom for a loaded CI machine.
-    assert median_ms < 3.0

@@ -18,7 +18,7 @@ from drivers.sim.schedule import (
     object_id,
     slot_uniform,
 )
-from drivers.sim.world import default_config_path, load_world
+from nodes.runtime.worldfile import load_world
 
 MONDAY = datetime(2016, 3, 7, tzinfo=UTC).timestamp()
 HOUR = 3600.0
@@ -135,7 +135,7 @@ def test_walk_longer_than_slot_is_rejected() -> None:
 
 def test_cupboard_statistics_over_many_seeds() -> None:
     """§V-A: cupboard doors open on >= 80 % of weekday afternoons, <= 10 % of nights."""
-    world = load_world(default_config_path())
+    world = load_world()
     cup = np.array([d.kind == "cupboard" for d in world.doors])
     assert cup.sum() == 8
     start = world.start_time_s - 6 * HOUR  # Monday 00:00 local
@@ -158,7 +158,7 @@ def test_cupboard_statistics_over_many_seeds() -> None:
 
 
 def test_weekly_schedules_differ_by_day() -> None:
-    world = load_world(default_config_path())
+    world = load_world()
     names = [d.name for d in world.doors]
     seminar, meeting = names.index("door_seminar"), names.index("door_meeting")
     start = world.start_time_s - 6 * HOUR  # Monday 00:00 local

@@ -1,34 +1,25 @@
-"""World file loading, geometry over time, and the ground-truth rasteriser."""
+"""The office over time, and the ground-truth rasteriser."""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from drivers.sim.physics import footprint_clearance_m
 from drivers.sim.raycast import cast
 from drivers.sim.schedule import local_day_and_hour
-from drivers.sim.world import (
-    OCCUPIED,
-    UNKNOWN,
-    ConfigError,
-    World,
-    default_config_path,
-    load_config,
-    load_world,
-    rasterise_segments,
-)
+from drivers.sim.world import OCCUPIED, UNKNOWN, World, rasterise_segments
+from nodes.runtime.robot import load_robot
+from nodes.runtime.worldfile import load_world
 
 HOUR = 3600.0
 
 
 @pytest.fixture(scope="module")
 def world() -> World:
-    return load_world(default_config_path())
+    return load_world()
 
 
 def monday(world: World, hour: float) -> float:
@@ -59,11 +50,11 @@ def test_office_layout(world: World) -> None:
 
 
 def test_dock_is_clear_and_sees_the_corridor(world: World) -> None:
-    sim = load_config(default_config_path())
+    radius_m = load_robot().footprint.radius_m
     dock = world.dock
     for hour in (3.0, 10.0, 14.0, 20.0):
         seg = world.segments_at(monday(world, hour))
-        assert footprint_clearance_m(seg, (dock.x_m, dock.y_m)) > sim.base.drive.radius_m
+        assert footprint_clearance_m(seg, (dock.x_m, dock.y_m)) > radius_m
     r = cast(world.segments_at(monday(world, 3.0)), dock, np.array([0.0]), 50.0)
     assert r[0] > 30.0  # straight down the corridor
 
@@ -87,7 +78,7 @@ def test_segments_deterministic_and_order_independent(world: World) -> None:
     times = monday(world, 8.0) + np.arange(0.0, 8 * HOUR, 97.0)
     forward = [world.segments_at(t) for t in times]
     rng = np.random.default_rng(1)
-    again = load_world(default_config_path())
+    again = load_world()
     for i in rng.permutation(len(times)):
         np.testing.assert_array_equal(again.segments_at(times[i]), forward[i])
     other = [world.segments_at(t, seed=world.seed + 1) for t in times]
@@ -117,61 +108,6 @@ def test_chairs_move_between_candidates(world: World) -> None:
     assert k.shape == (times.size, len(world.chairs))
     for j, chair in enumerate(world.chairs):
         assert set(np.unique(k[:, j])) == set(range(len(chair.positions_m)))
-
-
-# ----------------------------------------------------------------- strict loading
-
-
-def write(tmp_path: Path, mutate) -> Path:
-    doc = yaml.safe_load(default_config_path().read_text())
-    mutate(doc)
-    p = tmp_path / "bad.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
-
-
-@pytest.mark.parametrize(
-    ("mutate", "key"),
-    [
-        (lambda d: d.update(colour="red"), "colour"),
-        (lambda d: d["world"].update(timezone="UTC"), "timezone"),
-        (lambda d: d["doors"][2].update(hinge=[0, 0]), "hinge"),
-        (lambda d: d["robot"]["drive"].update(max_sped_mps=1.0), "max_sped_mps"),
-        (lambda d: d["laser"].update(beams=10), "beams"),
-        (lambda d: d["profiles"]["cupboard"].update(holiday=[[0, 0.1]]), "holiday"),
-        (lambda d: d["cupboards"]["items"][0].update(depth_m=0.5), "depth_m"),
-        (lambda d: d["people"][0].update(age=30), "age"),
-    ],
-)
-def test_unknown_key_names_key_and_file(tmp_path: Path, mutate, key: str) -> None:
-    p = write(tmp_path, mutate)
-    with pytest.raises(ConfigError) as exc:
-        load_config(p)
-    assert key in str(exc.value) and str(p) in str(exc.value)
-
-
-@pytest.mark.parametrize(
-    "mutate",
-    [
-        lambda d: d["doors"][0].update(profile="nope"),
-        lambda d: d["doors"][0].update(closed_m=[1, 2, 3]),
-        lambda d: d["world"].pop("start"),
-        lambda d: d["world"].update(start="last tuesday"),
-        lambda d: d["robot"]["drive"].update(max_speed_mps="fast"),
-        lambda d: d["robot"]["drive"].update(max_speed_mps=-1.0),
-        lambda d: d["chairs"].append(dict(d["chairs"][0])),
-        lambda d: d["profiles"]["cupboard"].update(weekday=[[0, 2.0]]),
-    ],
-)
-def test_invalid_values_raise(tmp_path: Path, mutate) -> None:
-    with pytest.raises(ConfigError, match="bad.yaml"):
-        load_config(write(tmp_path, mutate))
-
-
-def test_config_sections() -> None:
-    sim = load_config(default_config_path())
-    assert sim.laser.num_beams == 1081 and sim.laser.fov_rad == pytest.approx(np.deg2rad(270))
-    assert sim.base.drive.max_speed_mps == 0.6 and sim.base.drive.radius_m == 0.35
 
 
 # ----------------------------------------------------------------- rasteriser
@@ -240,22 +176,3 @@ def test_world_rasterise(world: World) -> None:
     # The raster is the segments' raster over the in-building background.
     raw = rasterise_segments(world.segments_at(t), 0.1, origin, shape)
     np.testing.assert_array_equal(grid == OCCUPIED, raw == OCCUPIED)
-
-
-def test_minimal_world_without_dynamic_objects(tmp_path: Path) -> None:
-    p = tmp_path / "box.yaml"
-    p.write_text(
-        "world: {name: box, start: '2016-03-07T06:00:00+01:00', utc_offset_s: 3600,"
-        " bounds_m: [0, 0, 4, 4]}\n"
-        "dock: {pose: [1, 1, 0]}\n"
-        "profiles: {}\n"
-        "walls: [[0, 0, 4, 0], [4, 0, 4, 4], [4, 4, 0, 4], [0, 4, 0, 0]]\n"
-    )
-    w = load_world(p)
-    dow, hour = local_day_and_hour(w.start_time_s, w.utc_offset_s)
-    assert int(dow) == 0 and float(hour) == 6.0
-    assert w.segments_at(w.start_time_s).shape == (4, 4)
-    grid = w.rasterise(w.start_time_s, 1.0, (0.0, 0.0), (5, 5))
-    ring = np.full((5, 5), OCCUPIED, dtype=np.int8)
-    ring[1:4, 1:4] = 0
-    np.testing.assert_array_equal(grid, ring)

@@ -1,4 +1,4 @@
-"""The simulation accuracy experiments (nodes/experiments/localisation_sim.py), quick mode."""
+"""The simulation accuracy experiments (nodes/experiments/sim_localisation.py), quick mode."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from drivers.sim.physics import footprint_clearance_m
-from drivers.sim.world import default_config_path, load_config
 from nodes.cli import build_parser
 from nodes.experiments import sim_localisation as ls
+from nodes.runtime.worldfile import load_sim_config
 
-CFG = load_config(default_config_path())
+CFG = load_sim_config()
 
 
 @pytest.fixture(scope="module")

@@ -1,161 +1,17 @@
-"""The emulated devices on loopback: socketcand base and SCIP laser (threads, no zenoh)."""
+"""The emulated lasers on their transports: SCIP over TCP and on a pty (threads, no zenoh)."""
 
 from __future__ import annotations
 
 import socket
 import threading
 import time
-from collections.abc import Iterator
-from typing import Any
 
-import can
 import numpy as np
-import pytest
 
 from drivers import ports, scip
 from drivers.laser import LaserReader, LaserScanData, ScipSession, open_serial_link
-from drivers.scitos_can import (
-    EmergencyStop,
-    EmergencyStopReset,
-    MotorStatus,
-    OdometryPose,
-    ScitosCodec,
-    VelocityCommand,
-)
-from drivers.sim.devices import (
-    DevicePorts,
-    ScipLaserServer,
-    SerialScipLaser,
-    SimulatedBase,
-    SimulatedRobot,
-    SocketcandServer,
-    format_frame,
-    parse_send,
-)
-from drivers.sim.physics import BaseState
-from drivers.sim.raycast import Pose2D
-from drivers.sim.world import default_config_path, load_config
+from drivers.sim.lasers import ScipLaserServer, SerialScipLaser
 from tests.helpers import wait_until
-
-CODEC = ScitosCodec()
-
-
-
-
-def test_frame_text_round_trip() -> None:
-    assert format_frame(0x180, b"\x01\xab", 12.5) == b"< frame 180 12.500000 01AB >"
-    assert parse_send("send 100 3 1 ab 0") == (0x100, b"\x01\xab\x00")
-    for bad in ("send 100 3 1 2", "send 1000 1 1", "send 100 9 1 2 3 4 5 6 7 8 9", "send x 0",
-                "frame 100 0"):
-        with pytest.raises(ValueError):
-            parse_send(bad)
-
-
-@pytest.fixture
-def can_server() -> Iterator[tuple[SocketcandServer, list[tuple[int, bytes]]]]:
-    got: list[tuple[int, bytes]] = []
-    srv = SocketcandServer(lambda i, d: got.append((i, d)), channel="vcan0")
-    yield srv, got
-    srv.close()
-
-
-def test_python_can_socketcand_client_talks_to_server(can_server: Any) -> None:
-    srv, got = can_server
-    bus = ports.open_can_bus(ports.CanPortConfig("socketcand", "vcan0", port=srv.port))
-    try:
-        wait_until(lambda: srv.clients == 1)
-        frame = CODEC.encode(VelocityCommand(0.25, -0.5, 7))
-        bus.send(can.Message(arbitration_id=frame[0], data=frame[1], is_extended_id=False))
-        wait_until(lambda: got == [frame])
-        wait_until(lambda: srv.raw_clients == 1)  # past the rawmode settle time
-        pose = CODEC.encode_odometry_pose(1.0, -2.0, 0.5)
-        srv.broadcast([pose, pose], 1457330400.25)
-        msg = bus.recv(timeout=2.0)
-        assert msg is not None and msg.arbitration_id == pose[0] and bytes(msg.data) == pose[1]
-        assert msg.timestamp == pytest.approx(1457330400.25)
-        assert CODEC.decode(msg.arbitration_id, bytes(msg.data)) == OdometryPose(1.0, -2.0, 0.5)
-    finally:
-        bus.shutdown()
-
-
-def test_server_counts_garbage_and_relays_between_clients(can_server: Any) -> None:
-    srv, got = can_server
-    other = ports.open_can_bus(ports.CanPortConfig("socketcand", "vcan0", port=srv.port))
-    raw = socket.create_connection(("127.0.0.1", srv.port))
-    try:
-        wait_until(lambda: srv.raw_clients == 1)
-        assert raw.recv(64) == b"< hi >"
-        raw.sendall(b"< open wrong >")
-        assert raw.recv(64).startswith(b"< error")
-        raw.sendall(b"< open vcan0 >")
-        assert raw.recv(64) == b"< ok >"
-        raw.sendall(b"< rawmode >")
-        assert raw.recv(64) == b"< ok >"
-        raw.sendall(b"junk < send 100 2 1 >< bogus >< send 010 1 1 >")
-        assert raw.recv(64).startswith(b"< error")
-        wait_until(lambda: got == [(0x010, b"\x01")])
-        assert srv.drops["bad_send"] == 1 and srv.drops["garbage"] == 1
-        assert srv.drops["unknown_command"] == 1
-        msg = other.recv(timeout=2.0)  # the other host sees the e-stop frame on the bus
-        assert msg is not None and msg.arbitration_id == 0x010
-    finally:
-        raw.close()
-        other.shutdown()
-
-
-def base_at(x: float = 5.0) -> SimulatedBase:
-    cfg = load_config(default_config_path())
-    return SimulatedBase(cfg.base, BaseState(t_s=0.0, pose=Pose2D(x, 9.75, 0.0)), cfg.world.dock)
-
-
-def test_simulated_base_honours_commands_timeout_and_estop() -> None:
-    b = base_at()
-    rng = np.random.default_rng(0)
-    seg = np.empty((0, 4))
-    b.handle_frame(*CODEC.encode(VelocityCommand(0.5, 0.0, 1)))
-    for _ in range(20):
-        frames = b.step(seg, rng)
-    assert b.state.v_mps > 0.1 and b.state.pose.x_m > 5.0
-    ids = {i for i, _ in frames}
-    assert CODEC.frame_id(OdometryPose) in ids
-    for _ in range(40):  # no command for > 0.5 s: the base stops on its own
-        b.step(seg, rng)
-    assert b.state.v_mps == 0.0
-    b.handle_frame(*CODEC.encode(EmergencyStop(True)))
-    b.handle_frame(*CODEC.encode(VelocityCommand(0.5, 0.0, 2)))
-    for _ in range(10):
-        b.step(seg, rng)
-    assert b.state.estop and b.state.v_mps == 0.0
-    assert b.motor_status() == MotorStatus(stopped=True, estop_latched=True, motors_enabled=True)
-    b.press_estop_button(True)
-    b.handle_frame(*CODEC.encode(EmergencyStopReset(True)))
-    b.step(seg, rng)
-    assert b.state.estop  # the button is still pressed: the reset is refused
-    b.press_estop_button(False)
-    b.handle_frame(*CODEC.encode(EmergencyStopReset(True)))
-    b.handle_frame(*CODEC.encode(VelocityCommand(0.5, 0.0, 3)))
-    for _ in range(10):
-        b.step(seg, rng)
-    assert not b.state.estop and b.state.v_mps > 0.0
-    b.handle_frame(0x7FF, b"\x00")  # unknown id: counted, not raised
-    b.handle_frame(CODEC.frame_id(VelocityCommand), b"\x00")  # wrong DLC
-    assert b.drops["unknown_id"] == 1 and b.drops["wrong_dlc"] == 1
-
-
-def test_battery_drains_and_charges_at_dock() -> None:
-    cfg = load_config(default_config_path())
-    dock = cfg.world.dock
-    rng = np.random.default_rng(0)
-    away = SimulatedBase(cfg.base, BaseState(t_s=0.0, pose=Pose2D(5.0, 9.75, 0.0), battery_soc=0.5),
-                         dock)
-    home = SimulatedBase(cfg.base, BaseState(t_s=0.0, pose=dock, battery_soc=0.5), dock)
-    for _ in range(100):
-        away.step(np.empty((0, 4)), rng)
-        home.step(np.empty((0, 4)), rng)
-    assert away.state.battery_soc < 0.5 < home.state.battery_soc
-    assert home.state.charging and not away.state.charging
-    home.warp(3600.0)
-    assert home.state.battery_soc > 0.6 and home.state.t_s > 3600.0
 
 
 class SensorClient:
@@ -243,38 +99,6 @@ def _connect(port: int) -> socket.socket:
     s = ports.open_tcp("127.0.0.1", port, timeout_s=1.0)
     s.settimeout(0.02)
     return s
-
-
-def test_simulated_robot_advances_and_serves() -> None:
-    cfg = load_config(default_config_path())
-    robot = SimulatedRobot(cfg, seed=1, ports=DevicePorts())
-    try:
-        assert robot.laser is not None
-        c = SensorClient(robot.laser.port)
-        assert c.ask(b"MD0000108001000\n").status == "00"
-        t0 = robot.t_s
-        assert robot.advance_to(t0 + 0.1) == 5
-        s = c.next()
-        assert isinstance(s, scip.ScanReply) and s.ranges_mm.size == 1081
-        assert robot.docked_idle()
-        assert robot.warp(600.0) and robot.t_s == pytest.approx(t0 + 600.1)
-        c.sock.close()
-    finally:
-        robot.close()
-
-
-def test_simulated_robot_is_deterministic() -> None:
-    cfg = load_config(default_config_path())
-
-    def run() -> tuple[float, float]:
-        r = SimulatedRobot(cfg, seed=3, serve=False, start_pose=Pose2D(5.0, 9.75, 0.0))
-        r.base.handle_frame(*CODEC.encode(VelocityCommand(0.4, 0.2, 1)))
-        r.advance_to(r.t_s + 0.4)
-        ranges = r.render_scan()
-        return r.base.state.odom.x_m, float(np.sum(ranges[np.isfinite(ranges)]))
-
-    a = run()
-    assert a == run() and a[0] > 0.0
 
 
 # ------------------------------------------------------------ URG-04LX on a pty

@@ -1,0 +1,111 @@
+"""Pacing the simulated robot against a wall clock: the sim node's decisions, pure.
+
+:class:`SimRunner` takes the wall time of each tick and advances a
+:class:`~drivers.sim.robot.SimulatedRobot` to the sim time ``real_time_factor`` asks for.
+When the simulation cannot keep up (more than ``max_lag_s`` behind) it re-anchors the
+wall-to-sim mapping and runs as fast as it can, rather than spiral into ever longer
+ticks. It also decides the warps (the world jumps ahead while the robot idles on the
+dock), the laser's fault injection (drop its clients every ``laser_drop_period_s``) and
+when to report the achieved real-time factor. The caller applies the outputs.
+
+Time: ``wall_s`` is monotonic seconds; everything else is sim time (Unix s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from drivers.sim.robot import SimulatedRobot
+
+__all__ = ["RunnerConfig", "SimRunner", "Tick"]
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """How to pace the simulation.
+
+    Attributes:
+        real_time_factor: sim seconds per wall second.
+        warp_when_docked_s: jump this far ahead when docked and idle (0: never).
+        warp_idle_s: sim seconds of docked idleness before a warp.
+        laser_drop_period_s: sim seconds between laser client drops (0: never).
+        report_period_s: wall seconds between real-time-factor reports.
+        max_lag_s: sim seconds behind schedule after which the schedule is re-anchored.
+        max_advance_s: sim seconds one tick may advance at most.
+    """
+
+    real_time_factor: float = 1.0
+    warp_when_docked_s: float = 0.0
+    warp_idle_s: float = 60.0
+    laser_drop_period_s: float = 0.0
+    report_period_s: float = 10.0
+    max_lag_s: float = 1.0
+    max_advance_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not self.real_time_factor > 0:
+            raise ValueError("real_time_factor must be positive")
+        if self.warp_when_docked_s < 0 or self.laser_drop_period_s < 0:
+            raise ValueError("warp_when_docked_s and laser_drop_period_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One tick's outcome: the sim time reached and what the caller should do."""
+
+    t_s: float
+    warped_s: float = 0.0
+    drop_laser: bool = False
+    #: ``(sim time, achieved real-time factor)`` when a report is due.
+    report: tuple[float, float] | None = None
+
+
+class SimRunner:
+    """Advance ``robot`` on each :meth:`tick`; starts the schedule at ``wall_s``."""
+
+    def __init__(self, robot: SimulatedRobot, cfg: RunnerConfig, wall_s: float) -> None:
+        self.robot = robot
+        self.cfg = cfg
+        self._wall0, self._sim0 = wall_s, robot.t_s
+        self._report_at = wall_s + cfg.report_period_s
+        self._report_sim, self._report_wall = robot.t_s, wall_s
+        self._idle_since: float | None = None
+        self._next_drop = (robot.t_s + cfg.laser_drop_period_s
+                           if cfg.laser_drop_period_s > 0 else None)
+        self._max_steps = max(1, int(cfg.max_advance_s / robot.step_s))
+        self.warps = 0
+
+    def tick(self, wall_s: float) -> Tick:
+        r, cfg = self.robot, self.cfg
+        target = self._sim0 + (wall_s - self._wall0) * cfg.real_time_factor
+        r.advance_to(target, max_steps=self._max_steps)
+        if target - r.t_s > cfg.max_lag_s:
+            self._wall0, self._sim0 = wall_s, r.t_s
+        warped = self._maybe_warp()
+        self._sim0 += warped
+        drop = False
+        if self._next_drop is not None and r.t_s >= self._next_drop:
+            drop = True
+            self._next_drop = r.t_s + cfg.laser_drop_period_s
+        report = None
+        if wall_s >= self._report_at:
+            rtf = (r.t_s - self._report_sim) / (wall_s - self._report_wall)
+            report = (r.t_s, rtf)
+            self._report_at = wall_s + cfg.report_period_s
+            self._report_sim, self._report_wall = r.t_s, wall_s
+        return Tick(r.t_s, warped, drop, report)
+
+    def _maybe_warp(self) -> float:
+        cfg, r = self.cfg, self.robot
+        if cfg.warp_when_docked_s <= 0:
+            return 0.0
+        if not r.docked_idle():
+            self._idle_since = None
+            return 0.0
+        if self._idle_since is None:
+            self._idle_since = r.t_s
+        if r.t_s - self._idle_since >= cfg.warp_idle_s and r.warp(cfg.warp_when_docked_s):
+            self.warps += 1
+            self._idle_since = r.t_s
+            return cfg.warp_when_docked_s
+        return 0.0

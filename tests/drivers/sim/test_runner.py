@@ -1,0 +1,62 @@
+"""Pacing the simulated robot against a wall clock, with injected wall time."""
+
+from __future__ import annotations
+
+import pytest
+
+from drivers.scitos_can import ScitosCodec, VelocityCommand
+from drivers.sim.raycast import Pose2D
+from drivers.sim.robot import SimulatedRobot
+from drivers.sim.runner import RunnerConfig, SimRunner
+from tests.drivers.sim.fixtures import box_sim
+
+
+def robot(pose: Pose2D | None = None) -> SimulatedRobot:
+    return SimulatedRobot(box_sim(), serve=False, start_pose=pose)
+
+
+def test_follows_the_wall_clock_at_the_real_time_factor() -> None:
+    r = robot()
+    t0 = r.t_s
+    run = SimRunner(r, RunnerConfig(real_time_factor=2.0), wall_s=100.0)
+    assert run.tick(100.5).t_s == pytest.approx(t0 + 1.0)
+    assert run.tick(101.0).t_s == pytest.approx(t0 + 2.0)
+
+
+def test_falling_behind_re_anchors_instead_of_spiralling() -> None:
+    r = robot()
+    t0 = r.t_s
+    # 5 s of sim time per tick at most: asked for 100 s, it does 5 and starts afresh.
+    run = SimRunner(r, RunnerConfig(real_time_factor=100.0, max_advance_s=5.0), wall_s=0.0)
+    assert run.tick(1.0).t_s == pytest.approx(t0 + 5.0)
+    assert run.tick(1.01).t_s == pytest.approx(t0 + 6.0)  # 0.01 s later, at 100x
+
+
+def test_warps_after_idling_on_the_dock_and_not_while_driving() -> None:
+    r = robot()
+    cfg = RunnerConfig(warp_when_docked_s=600.0, warp_idle_s=2.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    ticks = [run.tick(0.5 * k) for k in range(1, 8)]
+    warped = [t.warped_s for t in ticks]
+    assert warped.count(600.0) == 1 and run.warps == 1
+    assert ticks[-1].t_s > r.t0_s + 600.0
+    away = robot(Pose2D(3.0, 2.0, 0.0))
+    run = SimRunner(away, cfg, wall_s=0.0)
+    away.base.handle_frame(*ScitosCodec().encode(VelocityCommand(0.2, 0.0, 1)))
+    assert all(run.tick(0.5 * k).warped_s == 0.0 for k in range(1, 8))
+
+
+def test_laser_drops_and_reports_on_schedule() -> None:
+    run = SimRunner(robot(), RunnerConfig(laser_drop_period_s=1.0, report_period_s=2.0),
+                    wall_s=0.0)
+    ticks = [run.tick(0.3 * k) for k in range(1, 12)]  # 3.3 s; drops due at 1 s, ~2.2 s
+    assert [k for k, t in enumerate(ticks, 1) if t.drop_laser] == [4, 8]
+    reports = [t.report for t in ticks if t.report is not None]
+    assert len(reports) == 1 and reports[0][1] == pytest.approx(1.0)
+
+
+def test_bad_pacing_is_refused() -> None:
+    with pytest.raises(ValueError):
+        RunnerConfig(real_time_factor=0.0)
+    with pytest.raises(ValueError):
+        RunnerConfig(laser_drop_period_s=-1.0)
