@@ -5,8 +5,8 @@ reconnect.
   connecting (``EnableMotors``), what a received frame gives to publish (or that it was
   dropped), which velocity frame is due, and when the base counts as lost (no odometry
   for ``base_timeout_s`` after connecting), which ends the connection.
-* :class:`BaseLink` runs sessions over a bus from an injected ``open_bus`` (python-can
-  in the node, a virtual bus in tests), reconnecting with :class:`drivers.ports.Backoff`;
+* :class:`BaseLink` runs sessions over a bus from an injected ``open_bus``
+  (:func:`open_bus` in the node, a virtual bus in tests), reconnecting with :class:`drivers.ports.Backoff`;
   the back-off resets only after a connection on which odometry arrived. Its clocks and
   sleep are injected, so it runs without Zenoh or a real bus.
 
@@ -17,22 +17,52 @@ runs on; ``wall_s`` is monotonic seconds, for the link's own timeouts.
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import can
 
+from drivers import ports
 from drivers.base import BaseDriverCore, BaseStatus, FrameOutputs, OdometrySample
 from drivers.ports import Backoff
 from drivers.scitos_can import BatteryStatus, EnableMotors, ScitosCodec, VelocityCommand
 
-__all__ = ["BaseBusSession", "BaseLink", "BusPoll", "Frame"]
+__all__ = ["BaseBusSession", "BaseLink", "BusPoll", "CanConfig", "Frame", "open_bus"]
 
 log = logging.getLogger("fremen_nav.driver.can")
 
 Frame = tuple[int, bytes]
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    """The base's CAN bus (``nodes.driver.can`` in a stack config; the interfaces as in
+    :class:`drivers.ports.CanPortConfig`), and how the link treats the base."""
+
+    interface: Literal["virtual", "socketcand", "socketcan", "pcan"] = "socketcand"
+    channel: str = "vcan0"
+    host: str = "127.0.0.1"
+    port: int = ports.SOCKETCAND_PORT
+    bitrate: int | None = None
+    dbc_path: str | None = None
+    enable_motors_on_connect: bool = True
+    base_timeout_s: float = 1.0
+    cmd_period_s: float = 0.05
+
+
+def open_bus(cfg: CanConfig) -> can.BusABC:
+    """Open the configured bus (raises ``OSError``, ``can.CanError`` or ``TimeoutError``)."""
+    if cfg.interface == "socketcand":
+        # python-can's socketcand client retries a refused connect for 10 s without
+        # pause; probe first so the link's own back-off paces the attempts.
+        socket.create_connection((cfg.host, cfg.port), timeout=0.5).close()
+    return ports.open_can_bus(ports.CanPortConfig(
+        interface=cfg.interface, channel=cfg.channel, host=cfg.host, port=cfg.port,
+        bitrate=cfg.bitrate))
 
 
 @dataclass(frozen=True)

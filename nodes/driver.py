@@ -15,16 +15,14 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
-import can
 import numpy as np
 
 from drivers import lasers, ports
 from drivers.base import BaseDriverCore, BaseLimits, OdometrySample, supply_status
-from drivers.base_link import BaseLink
+from drivers.base_link import BaseLink, CanConfig, open_bus
 from drivers.laser import LaserReader, LaserScanData
 from drivers.lasers import LaserDriverConfig
 from drivers.scitos_can import BatteryStatus, ScitosCodec
@@ -33,21 +31,6 @@ from nodes.runtime.config import StackConfig
 from nodes.runtime.node import Node
 
 __all__ = ["CanConfig", "DriverConfig", "DriverNode", "LaserDriverConfig", "run"]
-
-
-@dataclass(frozen=True)
-class CanConfig:
-    """The base's CAN bus (see :class:`drivers.ports.CanPortConfig`)."""
-
-    interface: Literal["virtual", "socketcand", "socketcan", "pcan"] = "socketcand"
-    channel: str = "vcan0"
-    host: str = "127.0.0.1"
-    port: int = ports.SOCKETCAND_PORT
-    bitrate: int | None = None
-    dbc_path: str | None = None
-    enable_motors_on_connect: bool = True
-    base_timeout_s: float = 1.0
-    cmd_period_s: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -102,7 +85,7 @@ class DriverNode(Node):
         self.state_pub = self.publisher(keys.BASE_STATE, latched=True)
         backoff = ports.Backoff(cfg.reconnect_initial_s, cfg.reconnect_max_s)
         self.base = BaseLink(
-            self.core, self.codec, self._open_bus, now=self.now, on_odometry=self.publish_odom,
+            self.core, self.codec, lambda: open_bus(cfg.can), now=self.now, on_odometry=self.publish_odom,
             on_battery=self.publish_battery, on_status=self.publish_state,
             on_drop=lambda detail: self.drops.drop("can_frame", detail),
             enable_motors_on_connect=cfg.can.enable_motors_on_connect,
@@ -125,16 +108,6 @@ class DriverNode(Node):
     @property
     def can_connects(self) -> int:
         return self.base.connects
-
-    def _open_bus(self) -> can.BusABC:
-        c = self.cfg.can
-        if c.interface == "socketcand":
-            # python-can's socketcand client retries a refused connect for 10 s without
-            # pause; probe first so our own back-off paces the attempts.
-            socket.create_connection((c.host, c.port), timeout=0.5).close()
-        return ports.open_can_bus(ports.CanPortConfig(
-            interface=c.interface, channel=c.channel, host=c.host, port=c.port,
-            bitrate=c.bitrate))
 
     def on_cmd_vel(self, msg: Any) -> None:
         if self.base.command(float(msg.linear.x), float(msg.angular.z)) is None:

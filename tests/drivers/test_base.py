@@ -15,6 +15,7 @@ from drivers.base import (
     EStopLatch,
     clamp_twist,
     motor_status_bits,
+    supply_status,
 )
 from drivers.scitos_can import (
     BatteryStatus,
@@ -121,7 +122,9 @@ def test_core_pairs_odometry_and_gates_velocity() -> None:
 
 def test_core_status_and_battery() -> None:
     core = BaseDriverCore(LIMITS)
+    assert core.reported_status is None  # nothing to report before the first motor status
     core.on_frame(CLEAR, 0.0)
+    assert core.reported_status == core.status
     out = core.on_frame(ChargerStatus(connected=True, charging=True), 0.0)
     assert out.status_changed and core.status.docked and core.status.charging
     b = BatteryStatus(27.5, 3.0, 80, True)
@@ -132,3 +135,10 @@ def test_core_status_and_battery() -> None:
 def test_limits_validate() -> None:
     with pytest.raises(ValueError):
         BaseLimits(max_speed_mps=-1.0)
+
+
+def test_battery_supply_status() -> None:
+    assert supply_status(BatteryStatus(27.5, 3.0, 80, True), docked=True) == "charging"
+    assert supply_status(BatteryStatus(28.8, 0.0, 100, False), docked=True) == "full"
+    assert supply_status(BatteryStatus(28.8, -1.0, 100, False), docked=False) == "discharging"
+    assert supply_status(BatteryStatus(25.0, -2.0, 60, False), docked=True) == "discharging"
