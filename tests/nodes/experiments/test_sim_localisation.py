@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from drivers.sim.physics import footprint_clearance_m
-from drivers.sim.world import default_config_path, load_config
 from nodes.cli import build_parser
 from nodes.experiments import sim_localisation as ls
+from nodes.runtime.worldfile import load_sim_config
 
-CFG = load_config(default_config_path())
+CFG = load_sim_config()
 
 
 @pytest.fixture(scope="module")
