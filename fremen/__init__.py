@@ -3,17 +3,19 @@
 Pure numpy/scipy. Never imports zenoh, rerun or ``nodes``.
 """
 
+from fremen.anomaly import AnomalyScore, AnomalyScoreConfig, score_patrol_map
 from fremen.gate import GateConfig, IntegrationResult, MapGate
 from fremen.grid import (
     DEFAULT_PERIODS_S,
     FremenGrid,
     GridMismatchError,
     ObservationError,
-    map_disagreement,
 )
 from fremen.storage import StorageError
 
 __all__ = [
+    "AnomalyScore",
+    "AnomalyScoreConfig",
     "DEFAULT_PERIODS_S",
     "FremenGrid",
     "GateConfig",
@@ -22,5 +24,5 @@ __all__ = [
     "MapGate",
     "ObservationError",
     "StorageError",
-    "map_disagreement",
+    "score_patrol_map",
 ]

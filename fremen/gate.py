@@ -21,7 +21,8 @@ import numpy as np
 import numpy.typing as npt
 
 from fremen import storage
-from fremen.grid import FremenGrid, GridMismatchError, ObservationError, map_disagreement
+from fremen.anomaly import AnomalyScoreConfig, score_patrol_map
+from fremen.grid import FremenGrid, GridMismatchError, ObservationError
 
 
 @dataclass(frozen=True)
@@ -30,15 +31,19 @@ class GateConfig:
 
     Attributes:
         max_score: maps scoring above this against the prediction are rejected (the
-            score is in [0, 1], see :func:`fremen.grid.map_disagreement`).
+            score is in [0, 1], see :func:`fremen.anomaly.score_patrol_map`). The
+            default is calibrated on the live mapper's own patrol maps against injected
+            pose faults (``fremen-nav experiment gate``).
         promote_after: how many consecutive later maps must agree with a rejected map
             for it to be promoted.
         min_observed_cells: a map observing fewer cells is rejected as empty.
+        score: the score's tolerance and thresholds.
     """
 
-    max_score: float = 0.35
+    max_score: float = 0.15
     promote_after: int = 3
     min_observed_cells: int = 100
+    score: AnomalyScoreConfig = field(default_factory=AnomalyScoreConfig)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.max_score <= 1.0:
@@ -207,12 +212,15 @@ class MapGate:
             g.integrate(flat, t_s)
             return IntegrationResult(True, 0.0, "first map: seeds the model", 0, 0, observed)
 
-        score = g.score(flat, t_s)
+        score = g.score(flat, t_s, config=self.config.score).score
         limit = self.config.max_score
         pending = self._pending_maps()
         if pending:
             _, first_map = pending[0]
-            h_score = map_disagreement(flat, _probabilities(first_map))
+            h_score = score_patrol_map(
+                flat.reshape(g.shape), _probabilities(first_map).reshape(g.shape),
+                self.config.score,
+            ).score
             if h_score <= limit and h_score < score:
                 self._keep(flat, t_s)
                 n = len(self._pending.times_s)

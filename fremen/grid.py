@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fremen import storage
+from fremen.anomaly import AnomalyScore, AnomalyScoreConfig, score_patrol_map
 
 HOUR_S = 3600.0
 DAY_S = 24 * HOUR_S
@@ -556,14 +557,18 @@ class FremenGrid:
         return lam
 
     # ------------------------------------------------------------------ anomaly
-    def score(self, grid: npt.ArrayLike, t_s: float, order: int | None = None) -> float:
-        """How far a new map departs from the prediction for its time (§III-C).
-
-        See :func:`map_disagreement`; 0 means full agreement, 1 the opposite map. A map
-        that shares no known cell with the model scores 1.
-        """
+    def score(
+        self,
+        grid: npt.ArrayLike,
+        t_s: float,
+        order: int | None = None,
+        config: AnomalyScoreConfig | None = None,
+    ) -> AnomalyScore:
+        """How far a new map departs from the prediction for its time (§III-C); see
+        :func:`fremen.anomaly.score_patrol_map`. 0 is full agreement."""
         flat = _as_state(grid, self.shape)
-        return map_disagreement(flat, self.predict(t_s, order=order).reshape(-1))
+        pred = self.predict(t_s, order=order).reshape(self.shape)
+        return score_patrol_map(flat.reshape(self.shape), pred, config)
 
     # ------------------------------------------------------------------ persistence
     def model_bytes(self) -> int:
@@ -667,27 +672,3 @@ class FremenGrid:
     def load(cls, path: str | os.PathLike[str]) -> FremenGrid:
         """Load a grid saved by :meth:`save`; a corrupt file raises StorageError."""
         return cls.from_bytes(storage.read_file(path), source=str(path))
-
-
-def map_disagreement(observed: np.ndarray, predicted: np.ndarray) -> float:
-    """The anomaly score of §III-C between an observed map and a predicted one.
-
-    Mean |s − p| over the cells that are known in both and that at least one of the two
-    calls occupied (s ≥ 0.5 or p ≥ 0.5). Restricting to structure matters: free space is
-    most of a map, so a plain mean would let a map shifted by a localisation failure,
-    whose every wall is in the wrong place, pass as "mostly agreeing".
-
-    Args:
-        observed: flat int array, −1 unknown, 0..100.
-        predicted: flat float probabilities, NaN unknown.
-
-    Returns:
-        A score in [0, 1]; 1.0 when the maps share no known structure cell.
-    """
-    known = (observed >= 0) & np.isfinite(predicted)
-    s = observed[known] / 100.0
-    p = predicted[known]
-    structure = (s >= 0.5) | (p >= 0.5)
-    if not structure.any():
-        return 0.0 if known.any() else 1.0
-    return float(np.abs(s[structure] - p[structure]).mean())

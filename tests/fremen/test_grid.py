@@ -16,7 +16,6 @@ from fremen.grid import (
     FremenGrid,
     GridMismatchError,
     ObservationError,
-    map_disagreement,
 )
 
 T0 = 1_700_000_000.0
@@ -257,12 +256,10 @@ def test_corrupt_files_are_detected(tmp_path, damage):
         FremenGrid.load(path)
 
 
-def test_disagreement_score_focuses_on_structure():
-    free = np.zeros(100, np.int8)
-    room = free.copy()
-    room[::10] = 100
-    p = room / 100.0
-    assert map_disagreement(room, p) == 0.0
-    shifted = np.roll(room, 1)
-    assert map_disagreement(shifted, p) == pytest.approx(1.0)
-    assert map_disagreement(np.full(100, -1, np.int8), p) == 1.0
+def test_score_against_the_prediction_is_the_anomaly_score():
+    room = np.zeros((40, 40), np.int8)
+    room[::10, :] = 100
+    g = FremenGrid(room.shape, 0.05, (0.0, 0.0, 0.0))
+    g.integrate(room, 0.0)
+    assert g.score(room, 10.0).score == 0.0
+    assert g.score(np.roll(room, 5, axis=0), 10.0).score > 0.5

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from fremen.gate import GateConfig
 from fremen.grid import FremenGrid
 from nodes.runtime import keys, messages
 from nodes.runtime.config import ZenohConfig
@@ -85,7 +86,7 @@ def test_anomalous_and_mismatched_maps_are_rejected_with_reasons(server):
     session, _, _ = server
     assert call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(T0), T0)).accepted
     r = call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(T0 + 60, shift=4), T0 + 60))
-    assert not r.accepted and r.score > 0.35 and "anomalous" in r.reason
+    assert not r.accepted and r.score > GateConfig().max_score and "anomalous" in r.reason
     r = call(session, "t", keys.MAP_INTEGRATE,
              request=grid_msg(office(T0 + 120), T0 + 120, resolution=0.1))
     assert not r.accepted and "resolution" in r.reason

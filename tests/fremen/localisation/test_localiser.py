@@ -20,7 +20,7 @@ GRID = room_grid()
 START = np.array([3.1, 3.2, 0.4])
 SCAN = room_scan(START)
 #: The gate never opens by motion: only the forced first update corrects.
-GATED = MclConfig(update_min_d_m=10.0, update_min_a_rad=3.0, min_particles=200,
+GATED = MclConfig(update_min_d_m=10.0, update_min_a_rad=4.0, min_particles=200,
                   max_particles=500)
 
 

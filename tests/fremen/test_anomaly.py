@@ -1,0 +1,102 @@
+"""The anomaly score (§III-C): tolerant to a cell of error, rising with misregistration."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from fremen.anomaly import AnomalyScoreConfig, score_patrol_map
+
+
+def office(h: int = 200, w: int = 300) -> np.ndarray:
+    """Rooms of 50 cells with doorways, walls two cells thick, a few pillars (int8 map)."""
+    g = np.zeros((h, w), np.int8)
+    for r in range(0, h, 50):
+        g[r : r + 2, :] = 100
+    for c in range(0, w, 50):
+        g[:, c : c + 2] = 100
+    for r in range(0, h, 50):
+        for c in range(20, w, 50):
+            g[r : r + 2, c : c + 10] = 0  # doorways
+    g[-2:, :] = 100
+    g[:, -2:] = 100
+    g[30:33, 80:83] = 100
+    g[120:123, 210:213] = 100
+    # Unknown all round, as outside a building: a shift loses nothing off the edge.
+    return np.pad(g, 30, constant_values=-1)
+
+
+MAP = office()
+PRED = np.where(MAP >= 0, MAP / 100.0, np.nan)
+
+
+def shifted(a: np.ndarray, dy: float, dx: float) -> np.ndarray:
+    return ndimage.shift(a, (dy, dx), order=0, cval=-1).astype(np.int8)
+
+
+def rotated(a: np.ndarray, deg: float) -> np.ndarray:
+    return ndimage.rotate(a, deg, reshape=False, order=0, cval=-1).astype(np.int8)
+
+
+def score(a: np.ndarray) -> float:
+    return score_patrol_map(a, PRED).score
+
+
+def test_a_registered_map_scores_zero() -> None:
+    assert score(MAP) == 0.0
+
+
+def test_one_cell_of_error_costs_nothing() -> None:
+    for dy, dx in ((1, 0), (0, 1), (1, 1), (-1, 1), (2, 0), (0, -2)):
+        assert score(shifted(MAP, dy, dx)) == 0.0, (dy, dx)
+
+
+def test_rises_monotonically_with_shift() -> None:
+    scores = [score(shifted(MAP, s, 0.6 * s)) for s in (0, 1, 2, 5, 20)]
+    assert scores[0] == scores[1] == 0.0
+    assert scores[1] < scores[2] < scores[3] <= scores[4]
+    assert scores[3] > 0.3
+
+
+def test_rises_monotonically_with_rotation() -> None:
+    scores = [score(rotated(MAP, d)) for d in (0, 1, 2, 5, 10)]
+    assert scores[0] == 0.0
+    assert all(a <= b for a, b in zip(scores, scores[1:], strict=False))
+    assert scores[2] > 0.2 and scores[4] > 0.5
+
+
+def test_expected_changes_are_explained() -> None:
+    """A door the model has seen closed on some patrols (p = 0.3) explains a closed door."""
+    pred = PRED.copy()
+    pred[30:32, 50:60] = 0.3
+    closed = MAP.copy()
+    closed[30:32, 50:60] = 100
+    assert score_patrol_map(closed, pred).score == 0.0
+    # Where the model never saw anything, the same door is unexplained structure.
+    assert score_patrol_map(closed, PRED).unexplained > 0.0
+
+
+def test_unknown_cells_are_not_evidence() -> None:
+    half = MAP.copy()
+    half[:, 180:] = -1
+    assert score(half) == 0.0
+    nothing = np.full_like(MAP, -1)
+    assert score(nothing) == 1.0
+
+
+def test_missing_counts_only_walls_that_were_observed_as_free() -> None:
+    gone = MAP.copy()
+    gone[130:132, 30:330] = 0  # a whole wall seen as free space
+    r = score_patrol_map(gone, PRED)
+    assert r.missing > 0.05 and r.unexplained == 0.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.0, 30.0), st.floats(0.0, 1.0))
+def test_score_is_a_share(shift: float, frac: float) -> None:
+    r = score_patrol_map(shifted(MAP, shift, frac * shift), PRED,
+                         AnomalyScoreConfig(tolerance_cells=2.0))
+    assert 0.0 <= r.unexplained <= 1.0 and 0.0 <= r.missing <= 1.0
+    assert r.score == max(r.unexplained, r.missing)
