@@ -37,6 +37,7 @@ nodes:
       enable_motors_on_connect: true
       base_timeout_s: 1.0
       cmd_period_s: 0.05
+      stamp: frame                      # odometry at its CAN frame's timestamp
     laser:
       enabled: true
       kind: scip                        # scip (Hokuyo SCIP 2.0) | s300 (SICK S300 telegrams)
@@ -47,6 +48,8 @@ nodes:
       # baudrate: 115200                #   or an S300 on RS-422, e.g. 500000 as set in CDS
       range_max_m: 10.0                 # the UST-10LX's rated range; beyond it: +inf
       stale_periods: 3.0                # no scan for 3 scan periods: reopen the link
+      stamp: device                     # the simulated sensor's clock is the sim's (a real
+                                        #   sensor: estimate)
       # cluster: 1                      # SCIP MD cluster count (scip only)
       # read_timeout_s: 0.02
       # s300_inverted: false            # the S300 is mounted upside down

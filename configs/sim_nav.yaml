@@ -34,6 +34,7 @@ nodes:
       enable_motors_on_connect: true
       base_timeout_s: 1.0
       cmd_period_s: 0.05
+      stamp: frame                      # odometry at its CAN frame's timestamp
     laser:
       enabled: true
       kind: scip                        # scip (Hokuyo SCIP 2.0) | s300 (SICK S300 telegrams)
@@ -44,6 +45,8 @@ nodes:
       # baudrate: 115200                #   or an S300 on RS-422, e.g. 500000 as set in CDS
       range_max_m: 10.0                 # the UST-10LX's rated range; beyond it: +inf
       stale_periods: 3.0                # no scan for 3 scan periods: reopen the link
+      stamp: device                     # the simulated sensor's clock is the sim's (a real
+                                        #   sensor: estimate)
       # cluster: 1                      # SCIP MD cluster count (scip only)
       # read_timeout_s: 0.02
       # s300_inverted: false            # the S300 is mounted upside down
@@ -65,18 +68,7 @@ nodes:
     global_localisation: false
     pose_period_s: 0.1
     particles_period_s: 1.0
-    mcl:
-      min_particles: 500
-      max_particles: 2000
-      update_min_d_m: 0.25
-      update_min_a_rad: 0.2
-      recovery_alpha_slow: 0.001
-      recovery_alpha_fast: 0.1
-      # The simulated base's odometry is good; nav2's defaults (0.2) make the filter
-      # lag ~4 % of the distance travelled along a featureless corridor.
-      motion: {alpha1: 0.01, alpha2: 0.005, alpha3: 0.01, alpha4: 0.005}
-      sensor: {max_beams: 60, sigma_hit_m: 0.2, z_hit: 0.5, z_rand: 0.5}
-    likelihood: {max_dist_m: 2.0}
+    # mcl: the shipped defaults (fremen.localisation.localiser.default_mcl)
 
   mapper:
     mode: patrol

@@ -21,7 +21,8 @@ nodes:
 
   driver:
     can: {interface: socketcand, channel: vcan0, host: 127.0.0.1, port: 29536}
-    laser: {kind: scip, transport: tcp, host: 127.0.0.1, port: 10940, range_max_m: 10.0}
+    laser: {kind: scip, transport: tcp, host: 127.0.0.1, port: 10940, range_max_m: 10.0,
+            stamp: device}          # the simulated sensor's clock is the sim's
 
   map_server:
     grid_path: out/office.fremen

@@ -52,6 +52,10 @@ class CanConfig:
     enable_motors_on_connect: bool = True
     base_timeout_s: float = 1.0
     cmd_period_s: float = 0.05
+    #: ``frame``: odometry is stamped with its CAN frame's timestamp (socketcan's kernel
+    #: receive time on the robot, the simulator's clock through socketcand); ``receipt``:
+    #: with the robot's clock when it is decoded.
+    stamp: Literal["frame", "receipt"] = "frame"
 
 
 def open_bus(cfg: CanConfig) -> can.BusABC:
@@ -135,7 +139,8 @@ class BaseLink:
             ``TimeoutError`` on failure).
         now: the stamp clock the watchdog runs on.
         on_odometry, on_battery, on_status: called (on the link's thread) with what to
-            publish; ``on_status`` when the reported state changed.
+            publish; ``on_odometry`` also gets the frame's timestamp (s, None when the
+            interface gives none); ``on_status`` when the reported state changed.
         on_drop: called with a reason for each frame the codec refused.
         clock: monotonic seconds; sleep: waits, and returns early on :meth:`stop`.
         name: how the log names the bus.
@@ -148,7 +153,7 @@ class BaseLink:
         open_bus: Callable[[], can.BusABC],
         *,
         now: Callable[[], float],
-        on_odometry: Callable[[OdometrySample], None],
+        on_odometry: Callable[[OdometrySample, float | None], None],
         on_battery: Callable[[BatteryStatus], None],
         on_status: Callable[[], None],
         on_drop: Callable[[str], None],
@@ -240,8 +245,9 @@ class BaseLink:
                 if out is None:
                     self._on_drop(f"id {msg.arbitration_id:#x}")
                 else:
+                    frame_t = float(msg.timestamp) if msg.timestamp else None
                     for sample in out.odometry:
-                        self._on_odometry(sample)
+                        self._on_odometry(sample, frame_t)
                     if out.battery is not None:
                         self._on_battery(out.battery)
                     if out.status_changed:

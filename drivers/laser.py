@@ -83,10 +83,14 @@ class ScipSession:
     """
 
     def __init__(
-        self, range_max_m: float | None = None, cluster: int = 1, *, handshake: bool = False
+        self, range_max_m: float | None = None, cluster: int = 1, *, handshake: bool = False,
+        skip: int = 0,
     ) -> None:
+        if not 0 <= skip <= 9:
+            raise ValueError("skip must be within 0..9 (SCIP's scan interval)")
         self.range_max_m = range_max_m
         self.cluster = cluster
+        self.skip = skip
         self.handshake = handshake
         self.decoder = scip.ScipStreamDecoder()
         self.unwrap = scip.TimestampUnwrapper()
@@ -117,7 +121,7 @@ class ScipSession:
     @property
     def scan_period_s(self) -> float | None:
         """From ``PP``; None until it arrived."""
-        return None if self.params is None else self.params.scan_period_s
+        return None if self.params is None else self.params.scan_period_s * (self.skip + 1)
 
     @property
     def drops(self) -> Mapping[str, int]:
@@ -127,7 +131,7 @@ class ScipSession:
     def _md(self) -> bytes:
         p = self.params
         assert p is not None
-        return scip.encode_md(p.amin, p.amax, self.cluster, 0, 0)
+        return scip.encode_md(p.amin, p.amax, self.cluster, self.skip, 0)
 
     def feed(self, chunk: bytes) -> tuple[list[LaserScanData], bytes]:
         """Bytes received; returns the scans they completed and any bytes to send."""

@@ -18,14 +18,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
-from drivers import ports
+from drivers import ports, scip
 from drivers.laser import LaserSession, ScipSession, Transport, open_serial_link
 from drivers.s300_reader import S300Session
+from drivers.timesync import DeviceClock, StampSource
 
 __all__ = [
     "LaserDriverConfig",
     "LaserSessionFactory",
     "laser_kinds",
+    "make_clock",
     "make_session",
     "open_link",
     "register_laser",
@@ -44,9 +46,16 @@ class LaserDriverConfig:
     * ``range_max_m``: beyond it ranges are +inf (default: the SCIP sensor's DMAX, 30 m
       for the S300); e.g. 4.0 for a URG-04LX's rated range.
     * ``cluster``: SCIP ``MD`` cluster count (1: every step); unused for the S300.
+    * ``skip``: SCIP ``MD`` scan interval: the sensor sends one scan in ``skip + 1``
+      (a 40 Hz UST-10LX at ``skip: 3`` gives 10 Hz, enough for MCL and mapping, and a
+      quarter of the decoding); unused for the S300.
     * ``stale_periods``: no scan for this many scan periods drops and reopens the link.
     * ``read_timeout_s``: how long one read blocks, s.
     * ``s300_inverted``: the S300 is mounted upside down.
+    * ``stamp``: how scans are stamped (:class:`drivers.timesync.StampSource`):
+      ``estimate`` maps the sensor's free-running clock onto the robot's (a real
+      sensor), ``device`` trusts it to be the robot's clock (the simulator's lasers),
+      ``receipt`` stamps on decoding.
     """
 
     enabled: bool = True
@@ -58,9 +67,11 @@ class LaserDriverConfig:
     baudrate: int = 115200
     range_max_m: float | None = None
     cluster: int = 1
+    skip: int = 0
     stale_periods: float = 3.0
     read_timeout_s: float = 0.02
     s300_inverted: bool = False
+    stamp: Literal["estimate", "device", "receipt"] = "estimate"
 
     def __post_init__(self) -> None:
         if self.kind not in _SESSIONS:
@@ -72,6 +83,8 @@ class LaserDriverConfig:
             raise ValueError("laser.baudrate must be positive")
         if not 1 <= self.cluster <= 99:
             raise ValueError("laser.cluster must be within 1..99")
+        if not 0 <= self.skip <= 9:
+            raise ValueError("laser.skip must be within 0..9")
         if not self.stale_periods > 0 or not self.read_timeout_s > 0:
             raise ValueError("laser.stale_periods and laser.read_timeout_s must be positive")
         if self.range_max_m is not None and not self.range_max_m > 0:
@@ -80,13 +93,22 @@ class LaserDriverConfig:
 
 LaserSessionFactory = Callable[[LaserDriverConfig], LaserSession]
 _SESSIONS: dict[str, LaserSessionFactory] = {}
+_MODULI: dict[str, float | None] = {}
 
 
-def register_laser(kind: str, factory: LaserSessionFactory) -> None:
-    """Make ``kind`` a valid ``laser.kind``, run by the session ``factory(config)`` makes."""
+def register_laser(kind: str, factory: LaserSessionFactory,
+                   timestamp_modulus_s: float | None = None) -> None:
+    """Make ``kind`` a valid ``laser.kind``, run by the session ``factory(config)`` makes;
+    its scans' ``timestamp_ms`` count modulo ``timestamp_modulus_s`` (None: no wrap)."""
     if not kind or kind in _SESSIONS:
         raise ValueError(f"laser kind {kind!r} is empty or registered already")
     _SESSIONS[kind] = factory
+    _MODULI[kind] = timestamp_modulus_s
+
+
+def make_clock(cfg: LaserDriverConfig) -> DeviceClock:
+    """The mapping of the configured laser's timestamps onto the robot's clock."""
+    return DeviceClock(StampSource(cfg.stamp), _MODULI[cfg.kind])
 
 
 def laser_kinds() -> tuple[str, ...]:
@@ -111,5 +133,6 @@ def open_link(cfg: LaserDriverConfig) -> Transport:
 
 # Over serial the SCIP sensor is a URG-04LX, which may still be in SCIP 1.1.
 register_laser("scip", lambda c: ScipSession(c.range_max_m, c.cluster,
-                                             handshake=c.transport == "serial"))
+                                             handshake=c.transport == "serial", skip=c.skip),
+               timestamp_modulus_s=scip.TIMESTAMP_MODULUS / 1000.0)
 register_laser("s300", lambda c: S300Session(c.range_max_m, inverted=c.s300_inverted))

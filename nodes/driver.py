@@ -95,6 +95,7 @@ class DriverNode(Node):
         self.spawn(self.base.run, "can")
         self.every(cfg.state_period_s, self.publish_state, "state")
         self.laser: LaserReader | None = None
+        self.laser_clock = lasers.make_clock(cfg.laser)
         if cfg.laser.enabled:
             c = cfg.laser
             self.laser = LaserReader(
@@ -119,11 +120,13 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def stamp(self) -> float:
-        """The stamp of everything this node publishes: the node's clock at the time of
-        publishing (the robot's clock, or ``{ns}/clock`` with ``use_sim_time``)."""
+        """The stamp of status messages: the node's clock at the time of publishing (the
+        robot's clock, or ``{ns}/clock`` with ``use_sim_time``). Scans and odometry carry
+        their devices' stamps (:mod:`drivers.timesync`)."""
         return self.now()
 
-    def publish_odom(self, s: OdometrySample) -> None:
+    def publish_odom(self, s: OdometrySample, frame_t: float | None = None) -> None:
+        t = frame_t if frame_t is not None and self.cfg.can.stamp == "frame" else self.now()
         m = messages
         pwc = m.msg_class("geometry_msgs/msg/PoseWithCovariance")(
             pose=m.pose(s.x_m, s.y_m, s.yaw_rad), covariance=_POSE_COV)
@@ -133,13 +136,14 @@ class DriverNode(Node):
         twc = m.msg_class("geometry_msgs/msg/TwistWithCovariance")(twist=twist,
                                                                    covariance=_TWIST_COV)
         self.odom_pub.put(m.msg_class("nav_msgs/msg/Odometry")(
-            header=m.header(self.stamp(), self.cfg.odom_frame_id),
+            header=m.header(t, self.cfg.odom_frame_id),
             child_frame_id=self.cfg.base_frame_id, pose=pwc, twist=twc))
 
     def publish_scan(self, d: LaserScanData) -> None:
+        t = self.laser_clock.stamp(d.timestamp_ms / 1000.0, self.now())
         cls = messages.msg_class("sensor_msgs/msg/LaserScan")
         self.scan_pub.put(cls(
-            header=messages.header(self.stamp(), self.robot.laser.frame_id),
+            header=messages.header(t, self.robot.laser.frame_id),
             angle_min=d.angle_min_rad, angle_max=d.angle_max_rad,
             angle_increment=d.angle_increment_rad, time_increment=d.time_increment_s,
             scan_time=d.scan_time_s, range_min=d.range_min_m, range_max=d.range_max_m,

@@ -38,6 +38,9 @@ class SimNodeConfig:
         can_port, can_channel: the socketcand server (loopback) and its CAN channel name.
         laser_port: the SCIP 2.0 server (loopback).
         tick_period_s: wall time between simulation ticks (clock/ground-truth publishes).
+        max_clock_step_s: sim time between ticks is at most this: faster than real time
+            the sim ticks more often, so that ``{ns}/clock``, which every node's timers
+            and stamps run on, stays fine-grained (a 10 Hz controller needs ≤ 0.1 s).
         cmd_timeout_s: the emulated base stops without a velocity frame for this long.
         start_pose: ground-truth start ``[x_m, y_m, yaw_rad]``; default the dock.
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
@@ -54,6 +57,7 @@ class SimNodeConfig:
     can_channel: str = "vcan0"
     laser_port: int = 10940
     tick_period_s: float = 0.02
+    max_clock_step_s: float = 0.05
     cmd_timeout_s: float = 0.5
     start_pose: tuple[float, float, float] | None = None
     warp_when_docked_s: float = 0.0
@@ -61,8 +65,8 @@ class SimNodeConfig:
     laser_drop_period_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.tick_period_s > 0:
-            raise ValueError("tick_period_s must be positive")
+        if not (self.tick_period_s > 0 and self.max_clock_step_s > 0):
+            raise ValueError("tick_period_s and max_clock_step_s must be positive")
         self.runner()  # validates the pacing settings
 
     def runner(self) -> RunnerConfig:
@@ -122,6 +126,7 @@ class SimNode(Node):
         # The sim is the clock's source, so it paces itself on the wall clock: a fixed
         # tick rate that absorbs each tick's work, not a timer on the node's clock.
         runner = SimRunner(self.sim, self.cfg.runner(), time.monotonic())
+        period = min(self.cfg.tick_period_s, self.cfg.max_clock_step_s / self.cfg.real_time_factor)
         while not self.stopping:
             tick_start = time.monotonic()
             tick = runner.tick(tick_start)
@@ -133,7 +138,7 @@ class SimNode(Node):
             self.publish()
             if tick.report is not None:
                 self.log.info("sim time %.1f, achieved real-time factor %.1f", *tick.report)
-            self._stop.wait(max(0.0, self.cfg.tick_period_s - (time.monotonic() - tick_start)))
+            self._stop.wait(max(0.0, period - (time.monotonic() - tick_start)))
 
     def close(self) -> None:
         super().close()

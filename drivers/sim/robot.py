@@ -6,7 +6,9 @@ over socketcand, the laser as a UST-10LX over SCIP 2.0, so the driver node runs 
 code against it as against the robot.
 
 Time: sim time in Unix seconds, passed in by the caller. The socketcand frame timestamps
-are sim time; the SCIP timestamp counts sim milliseconds since the laser started.
+are sim time; the SCIP timestamp counts sim milliseconds since the Unix epoch (modulo 2**24,
+as the real sensor's counter wraps): the simulated sensor's clock is the simulation's, so a
+driver may stamp its scans with it (``stamp: device``).
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ class SimulatedRobot:
         self.scans += 1
         if self.laser is not None:
             mm = scip.meters_to_ranges_mm(ranges, self.params)
-            self.laser.publish(mm, int(round((self.t_s - self.t0_s) * 1000.0)))
+            self.laser.publish(mm, int(round(self.t_s * 1000.0)))
         return ranges
 
     def docked_idle(self) -> bool:

@@ -43,9 +43,37 @@ from fremen.localisation.likelihood import (
     build_likelihood_field,
 )
 from fremen.localisation.mcl import MclConfig, MonteCarloLocaliser, covariance_from_ros
+from fremen.localisation.motion import OdometryMotionConfig
+from fremen.localisation.sensor import SensorModelConfig
 from fremen.localisation.stamped import OdomBuffer, OdomSample
 
-__all__ = ["Localiser", "LocaliserConfig", "PreparedMap", "ScanOutputs", "StampedPose"]
+__all__ = ["Localiser", "LocaliserConfig", "default_mcl", "PreparedMap", "ScanOutputs", "StampedPose"]
+
+
+def default_mcl() -> MclConfig:
+    """The filter settings the stack ships with, validated on the SCITOS-G5's odometry in
+    the simulated office (``fremen-nav experiment sim-localisation``).
+
+    They depart from nav2_amcl's defaults where those fail this robot: nav2's motion noise
+    (alpha = 0.2) spreads the particles' headings so much that, along a corridor whose side
+    walls constrain heading and not position, the survivors of each correction have moved
+    less than the robot, and the estimate falls behind by about 4 % of the distance
+    driven; nav2's beam combination (1 + Σ p³) is so flat that the few beams which do see
+    a doorway cannot pull it back. The product of beam likelihoods, softened by an exponent
+    of 0.1 against correlated beams, and motion noise of 5 % keep it within centimetres.
+    """
+    return MclConfig(
+        min_particles=500,
+        max_particles=10000,
+        update_min_d_m=0.1,
+        update_min_a_rad=0.1,
+        recovery_alpha_slow=0.001,
+        recovery_alpha_fast=0.1,
+        global_particles=100000,
+        motion=OdometryMotionConfig(0.05, 0.05, 0.05, 0.05),
+        sensor=SensorModelConfig(sigma_hit_m=0.2, max_beams=30, combine="product",
+                                 product_exponent=0.1),
+    )
 
 
 @dataclass(frozen=True)
@@ -65,7 +93,8 @@ class LocaliserConfig:
         max_odom_age_s: a scan whose latest earlier odometry is older is dropped.
         odom_buffer_s: odometry history kept.
         field_workers: threads for the likelihood-field build.
-        mcl: the filter (nav2_amcl parameter names, see MclConfig).
+        mcl: the filter (nav2_amcl parameter names, see MclConfig); by default
+            :func:`default_mcl`.
         likelihood: how a map becomes a likelihood field.
     """
 
@@ -77,7 +106,7 @@ class LocaliserConfig:
     max_odom_age_s: float = 0.5
     odom_buffer_s: float = 5.0
     field_workers: int = 1
-    mcl: MclConfig = field(default_factory=MclConfig)
+    mcl: MclConfig = field(default_factory=default_mcl)
     likelihood: LikelihoodFieldConfig = field(default_factory=LikelihoodFieldConfig)
 
     def __post_init__(self) -> None:

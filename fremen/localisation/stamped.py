@@ -9,6 +9,7 @@ a scan; a single-threaded caller never needs to wait.
 from __future__ import annotations
 
 import bisect
+import math
 import threading
 from dataclasses import dataclass
 from typing import Generic, TypeVar
@@ -87,6 +88,14 @@ class StampedBuffer(Generic[T]):
             i = bisect.bisect_right(self._t, t_s + 1e-9)
             return (self._t[i - 1], self._items[i - 1]) if i > 0 else None
 
+    def bracket(self, t_s: float) -> tuple[tuple[float, T] | None, tuple[float, T] | None]:
+        """The items at or before ``t_s`` and strictly after it (None where there is none)."""
+        with self._cond:
+            i = bisect.bisect_right(self._t, t_s + 1e-9)
+            before = (self._t[i - 1], self._items[i - 1]) if i > 0 else None
+            after = (self._t[i], self._items[i]) if i < len(self._t) else None
+            return before, after
+
     def nearest(self, t_s: float) -> tuple[float, T] | None:
         with self._cond:
             if not self._t:
@@ -122,11 +131,28 @@ class OdomBuffer:
         return None if r is None else r[1]
 
     def for_scan(self, t_s: float, max_age_s: float) -> OdomSample | Drop:
-        """The odometry a scan stamped ``t_s`` was taken at (the latest sample at or
-        before it, not interpolated), or why there is none."""
-        odom = self.at_or_before(t_s)
-        if odom is None:
+        """The odometry at a scan's stamp ``t_s``, or why there is none.
+
+        Between two samples the pose is interpolated (linearly, the heading along the
+        shorter arc), as TF interpolates between transforms: at 50 Hz odometry and
+        1 rad/s, the sample before a scan can be 0.02 rad behind it, which puts a wall 5 m
+        away 10 cm off. With no later sample yet, the latest earlier one is used, if it
+        is no older than ``max_age_s``.
+        """
+        before, after = self._buf.bracket(t_s)
+        if before is None:
             return Drop("no_odom", f"no odometry at or before {t_s:.3f}")
-        if t_s - odom.t_s > max_age_s:
-            return Drop("stale_odom", f"odometry {t_s - odom.t_s:.2f} s older than the scan")
-        return odom
+        t0, a = before
+        if t_s - t0 > max_age_s:
+            return Drop("stale_odom", f"odometry {t_s - t0:.2f} s older than the scan")
+        if after is None or t_s - t0 <= 1e-9:
+            return a
+        t1, b = after
+        if t1 - t0 > max_age_s:
+            return a  # a gap in the odometry: do not interpolate across it
+        f = (t_s - t0) / (t1 - t0)
+        dyaw = math.remainder(float(b.pose[2] - a.pose[2]), 2.0 * math.pi)
+        pose = a.pose + f * (b.pose - a.pose)
+        pose[2] = math.remainder(float(a.pose[2]) + f * dyaw, 2.0 * math.pi)
+        return OdomSample(t_s, pose, a.v_mps + f * (b.v_mps - a.v_mps),
+                          a.w_radps + f * (b.w_radps - a.w_radps))

@@ -283,9 +283,10 @@ class PatrolMapper:
         if p.size != 3 or not np.all(np.isfinite(p)):
             out.drop("bad_pose", "non-finite pose")
             return out
-        odom = self.odom.at_or_before(t_s)
-        if odom is None:
-            out.drop("pose_without_odom", f"no odometry at or before {t_s:.3f}")
+        # The odometry at the pose's stamp, interpolated as the localiser took it.
+        odom = self.odom.for_scan(t_s, self.config.max_odom_age_s)
+        if isinstance(odom, Drop):
+            out.drop("pose_without_odom", odom.detail)
             return out
         self.map_odom.add(t_s, map_to_odom(p, odom.pose))
         return out

@@ -88,14 +88,13 @@ from fremen.localisation import (
     MapGeometry,
     MclConfig,
     MonteCarloLocaliser,
-    OdometryMotionConfig,
-    SensorModelConfig,
     build_likelihood_field,
     compose,
     relative,
     wrap_angle,
 )
 from fremen.localisation.likelihood import LikelihoodField
+from fremen.localisation.localiser import LocaliserConfig
 from fremen.mapping import OccupancyMapper
 from nodes.harness import Figure, format_table, write_json
 from nodes.runtime.worldfile import load_sim_config
@@ -185,20 +184,8 @@ def laser_20m(base: LaserConfig) -> LaserConfig:
 
 
 def mcl_config() -> MclConfig:
-    """The filter settings of every experiment (see the module docstring for why)."""
-    return MclConfig(
-        min_particles=500,
-        max_particles=10000,
-        update_min_d_m=0.1,
-        update_min_a_rad=0.1,
-        recovery_alpha_slow=0.001,
-        recovery_alpha_fast=0.1,
-        global_particles=100000,
-        motion=OdometryMotionConfig(0.05, 0.05, 0.05, 0.05),
-        sensor=SensorModelConfig(
-            sigma_hit_m=0.2, max_beams=30, combine="product", product_exponent=0.1
-        ),
-    )
+    """The filter settings of every experiment: the localiser node's own defaults."""
+    return LocaliserConfig().mcl
 
 
 # --------------------------------------------------------------------------- the simulation

@@ -127,7 +127,7 @@ def test_link_serves_the_bus_and_reconnects_when_the_base_goes_silent(
     core = BaseDriverCore(LIMITS, base_timeout_s=0.2)
     link = BaseLink(
         core, CODEC, lambda: ports.open_can_bus(ports.CanPortConfig("virtual", channel)),
-        now=lambda: 0.0, on_odometry=odom.append, on_battery=battery.append,
+        now=lambda: 0.0, on_odometry=lambda s, t: odom.append(s), on_battery=battery.append,
         on_status=lambda: status.append(1), on_drop=drops.append, base_timeout_s=0.2,
         backoff=ports.Backoff(0.01, 0.02))
     t = threading.Thread(target=link.run, daemon=True)
@@ -167,7 +167,7 @@ def test_link_backs_off_while_the_bus_cannot_be_opened() -> None:
             link.stop()
 
     link = BaseLink(BaseDriverCore(LIMITS), CODEC, refuse, now=lambda: 0.0,
-                    on_odometry=lambda s: None, on_battery=lambda b: None,
+                    on_odometry=lambda s, t: None, on_battery=lambda b: None,
                     on_status=lambda: None, on_drop=lambda d: None,
                     backoff=ports.Backoff(0.1, 0.5), sleep=sleep)
     link.run()

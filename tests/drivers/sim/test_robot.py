@@ -36,6 +36,8 @@ def test_simulated_robot_advances_and_serves() -> None:
         assert robot.advance_to(t0 + 0.1) == 5
         s = next_msg()
         assert isinstance(s, scip.ScanReply) and s.ranges_mm.size == 1081
+        # The sensor's clock is the simulation's: sim ms since the epoch, modulo 2**24.
+        assert s.timestamp_ms == round(robot.t_s * 1000.0) % scip.TIMESTAMP_MODULUS
         assert robot.docked_idle()
         assert robot.warp(600.0) and robot.t_s == pytest.approx(t0 + 600.1)
         robot.drop_laser_clients()
@@ -65,3 +67,36 @@ def test_at_most_one_scan_per_advance() -> None:
     r = SimulatedRobot(box_sim(), serve=False)
     r.advance_to(r.t_s + 1.0)  # 40 scan periods
     assert r.scans == 1 and r.next_scan_t > r.t_s
+
+
+def test_the_scan_interval_sends_one_scan_in_skip_plus_one() -> None:
+    from drivers.laser import ScipSession
+
+    robot = SimulatedRobot(box_sim(), seed=1, ports=DevicePorts())
+    session = ScipSession(10.0, skip=3)
+    sock = None
+    try:
+        assert robot.laser is not None
+        sock = socket.create_connection(("127.0.0.1", robot.laser.port), timeout=2.0)
+        sock.sendall(session.start())
+        got: list[int] = []
+        t = robot.t_s
+        while not session.streaming:
+            scans, reply = session.feed(sock.recv(65536))
+            if reply:
+                sock.sendall(reply)
+        period = robot.cfg.laser.scan_period_s
+        sock.settimeout(0.2)
+        for i in range(16):
+            robot.advance_to(t + (i + 1) * period)
+            try:
+                scans, _ = session.feed(sock.recv(65536))
+            except TimeoutError:
+                scans = []
+            got.extend(s.timestamp_ms for s in scans)
+        assert len(got) == 4
+        assert all(b - a == round(4 * period * 1000) for a, b in zip(got, got[1:], strict=False))
+    finally:
+        if sock is not None:
+            sock.close()
+        robot.close()

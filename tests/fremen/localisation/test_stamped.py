@@ -76,3 +76,25 @@ def test_odometry_for_a_scan_is_the_latest_before_it_and_fresh_enough():
     assert isinstance(stale, Drop) and stale.reason == "stale_odom"
     got = b.for_scan(2.0, 0.5)
     assert isinstance(got, OdomSample) and got.t_s == 2.0
+
+
+def test_odometry_is_interpolated_at_the_scan_stamp() -> None:
+    import math
+
+    import numpy as np
+
+    from fremen.localisation.events import Drop
+    from fremen.localisation.stamped import OdomBuffer, OdomSample
+
+    buf = OdomBuffer(5.0)
+    buf.add(OdomSample(1.00, np.array([0.0, 0.0, math.pi - 0.01]), 0.5, 1.0))
+    buf.add(OdomSample(1.02, np.array([0.01, 0.0, -math.pi + 0.01]), 0.5, 1.0))
+    mid = buf.for_scan(1.01, 0.5)
+    assert not isinstance(mid, Drop)
+    assert mid.t_s == 1.01 and abs(mid.pose[0] - 0.005) < 1e-12
+    # Across ±π the heading goes the short way round.
+    assert abs(abs(mid.pose[2]) - math.pi) < 1e-9
+    # After the last sample: the last sample, until it is too old.
+    assert buf.for_scan(1.1, 0.5).t_s == 1.02  # type: ignore[union-attr]
+    assert isinstance(buf.for_scan(2.0, 0.5), Drop)
+    assert isinstance(buf.for_scan(0.5, 0.5), Drop)
