@@ -38,25 +38,21 @@ nodes:
     laser_pose: [0.15, 0.0, 0.0]
     max_usable_range_m: 5.0             # far grazing beams smear walls and cross them
 
-  planner:
-    laser_pose: [0.15, 0.0, 0.0]        # the UST-10LX, 0.15 m ahead of the axle
+  planner:                              # footprint, limits and laser mount: the robot's
     costmap:
       lethal_probability: 0.65          # p >= this is an obstacle; below, p scales the cost
-      inscribed_radius_m: 0.40
-      circumscribed_radius_m: 0.46
+      inscribed_margin_m: 0.05          # lethal within the robot's radius + this
       inflation_radius_m: 1.0
       unknown_policy: lethal            # lethal | free | cost (unknown_probability)
     global_planner:
+      plugin: ompl                      # planner.plugins.GLOBAL_PLANNERS
       planner: rrtconnect               # rrtconnect | rrtstar | informedrrtstar | prmstar | bitstar
       state_space: r2                   # r2 | se2
       time_budget_s: 1.0
       refine_time_s: 0.3
       cost_weight: 2.0
-    controller:                         # planner.local.ControllerConfig: SCITOS-G5 limits
-      max_speed_mps: 0.6
-      max_yaw_rate_radps: 1.0
-      max_accel_mps2: 0.5
-      max_decel_mps2: 1.0
+    controller:
+      plugin: dwa                       # planner.plugins.CONTROLLERS
       control_period_s: 0.1             # 10 Hz of the node's clock (sim time here)
       safety_margin_m: 0.03
     recovery:
@@ -66,9 +62,7 @@ nodes:
     progress_time_allowance_s: 10.0
     blocked_timeout_s: 2.0
 
-  patrol:
-    dock_pose: [0.55, 9.75, 0.0]
-    undock_distance_m: 0.6
+  patrol:                               # the dock is the robot's
     waypoints:                          # map frame [x_m, y_m, yaw_rad]
       - [3.0, 9.75, 0.0]
       - [7.5, 9.75, 0.0]

@@ -13,8 +13,9 @@ Cost model
 ----------
 Costs are dimensionless in ``[0, 1]``:
 
-* ``1.0`` (:data:`LETHAL`): the robot's centre here puts its inscribed circle on an
-  obstacle (a cell with ``p >= lethal_probability``), or the cell is off the map.
+* ``1.0`` (:data:`LETHAL`): the robot's centre here puts its inscribed circle (the
+  footprint's radius plus ``inscribed_margin_m``) on an obstacle (a cell with
+  ``p >= lethal_probability``), or the cell is off the map.
 * ``(0, 1)``: the largest, over all nearby cells ``y``, of ``weight(p_y) * decay(d)``
   with ``d`` the distance to ``y``. ``weight`` is ``INSCRIBED_COST`` for obstacles and
   ``p_y`` for cells that are only *possibly* occupied (a door closed on 60 % of
@@ -37,6 +38,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from planner.robot import RobotModel
+
 __all__ = [
     "INSCRIBED_COST",
     "LETHAL",
@@ -46,6 +49,7 @@ __all__ = [
     "MarkResult",
     "UnknownPolicy",
     "build_costmap",
+    "inscribed_radius",
     "mark_scan",
     "probabilities_from_grid",
 ]
@@ -72,11 +76,21 @@ class UnknownPolicy(enum.Enum):
 
 @dataclass(frozen=True)
 class CostmapConfig:
-    """Costmap parameters. Defaults fit a SCITOS-G5 (about 0.6 m x 0.7 m)."""
+    """Costmap parameters; the robot's radius is given to :func:`build_costmap`.
+
+    Attributes:
+        lethal_probability: a cell this likely occupied is an obstacle.
+        inscribed_margin_m: added to the robot's radius for the lethal zone, so that
+            plans keep clear of what the controller treats as contact.
+        inflation_radius_m: no cost beyond this distance from an obstacle.
+        cost_decay_per_m: the exponential decay of the cost beyond the inscribed radius.
+        unknown_policy, unknown_probability: how unknown cells count.
+        free_probability: probabilities below it are free.
+        probability_levels: probabilities are quantised to this many steps.
+    """
 
     lethal_probability: float = 0.65
-    inscribed_radius_m: float = 0.35
-    circumscribed_radius_m: float = 0.46
+    inscribed_margin_m: float = 0.0
     inflation_radius_m: float = 1.0
     cost_decay_per_m: float = 3.0
     unknown_policy: UnknownPolicy = UnknownPolicy.LETHAL
@@ -89,10 +103,8 @@ class CostmapConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.lethal_probability <= 1.0:
             raise CostmapError("lethal_probability must be in (0, 1]")
-        if self.inscribed_radius_m < 0 or self.circumscribed_radius_m < self.inscribed_radius_m:
-            raise CostmapError("need 0 <= inscribed_radius_m <= circumscribed_radius_m")
-        if self.inflation_radius_m < self.inscribed_radius_m:
-            raise CostmapError("inflation_radius_m must be >= inscribed_radius_m")
+        if not (math.isfinite(self.inscribed_margin_m) and self.inflation_radius_m >= 0):
+            raise CostmapError("need a finite inscribed_margin_m and inflation_radius_m >= 0")
         if self.probability_levels < 1:
             raise CostmapError("probability_levels must be >= 1")
         if not 0.0 <= self.unknown_probability <= 1.0:
@@ -104,8 +116,9 @@ class Costmap:
     """An inflated costmap on a grid (see the module docstring for frames and costs).
 
     ``cost`` is float64 ``(H, W)`` in ``[0, 1]``; ``lethal`` is ``cost >= LETHAL``;
-    ``obstacle`` marks the raw obstacle cells before inflation. The arrays are made
-    read-only so that a costmap can be shared between threads and planners safely.
+    ``obstacle`` marks the raw obstacle cells before inflation; ``inscribed_radius_m``
+    is the radius of the lethal zone around them. The arrays are made read-only so that
+    a costmap can be shared between threads and planners safely.
     """
 
     cost: FloatArray
@@ -114,6 +127,7 @@ class Costmap:
     origin: tuple[float, float, float]
     config: CostmapConfig = field(default_factory=CostmapConfig)
     probability: FloatArray | None = None
+    inscribed_radius_m: float = RobotModel.radius_m
 
     def __post_init__(self) -> None:
         for arr in (self.cost, self.obstacle, self.probability):
@@ -207,31 +221,47 @@ def probabilities_from_grid(grid: npt.ArrayLike) -> FloatArray:
     raise CostmapError(f"unsupported grid dtype {arr.dtype}")
 
 
-def _decay(dist_m: FloatArray, config: CostmapConfig) -> FloatArray:
+def _decay(dist_m: FloatArray, config: CostmapConfig, inscribed_m: float) -> FloatArray:
     """Inflation profile: 1 inside the inscribed radius, exponential beyond, 0 past cutoff."""
-    beyond = np.maximum(dist_m - config.inscribed_radius_m, 0.0)
+    beyond = np.maximum(dist_m - inscribed_m, 0.0)
     out = np.exp(-config.cost_decay_per_m * beyond)
     out[dist_m > config.inflation_radius_m] = 0.0
     return out
 
 
 def _inflate(
-    obstacle: BoolArray, soft: FloatArray, resolution_m: float, config: CostmapConfig
+    obstacle: BoolArray,
+    soft: FloatArray,
+    resolution_m: float,
+    config: CostmapConfig,
+    inscribed_m: float,
 ) -> FloatArray:
     """Cost from hard obstacles and quantised soft probabilities (see module docstring)."""
     cost = np.zeros(obstacle.shape, dtype=np.float64)
     if obstacle.any():
         d = ndimage.distance_transform_edt(~obstacle) * resolution_m
-        hard = INSCRIBED_COST * _decay(d, config)
-        hard[d <= config.inscribed_radius_m] = LETHAL
+        hard = INSCRIBED_COST * _decay(d, config, inscribed_m)
+        hard[d <= inscribed_m] = LETHAL
         cost = hard
     levels = np.unique(soft[soft > 0.0])
     for level in levels:
         # One distance transform per level: the union of cells at least this likely.
         src = soft >= level
         d = ndimage.distance_transform_edt(~src) * resolution_m
-        np.maximum(cost, float(level) * INSCRIBED_COST * _decay(d, config), out=cost)
+        np.maximum(cost, float(level) * INSCRIBED_COST * _decay(d, config, inscribed_m), out=cost)
     return cost
+
+
+def inscribed_radius(config: CostmapConfig, robot_radius_m: float) -> float:
+    """The lethal zone's radius (m): the robot's radius plus ``inscribed_margin_m``.
+    Raises :class:`CostmapError` unless it lies in ``[0, inflation_radius_m]``."""
+    r = robot_radius_m + config.inscribed_margin_m
+    if not (math.isfinite(r) and 0.0 <= r <= config.inflation_radius_m):
+        raise CostmapError(
+            f"need 0 <= inscribed radius ({r} m: robot radius + inscribed_margin_m)"
+            f" <= inflation_radius_m ({config.inflation_radius_m} m)"
+        )
+    return r
 
 
 def build_costmap(
@@ -239,15 +269,18 @@ def build_costmap(
     resolution_m: float,
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
     config: CostmapConfig | None = None,
+    robot_radius_m: float = RobotModel.radius_m,
 ) -> Costmap:
     """Build an inflated costmap from a predicted occupancy map.
 
     ``grid`` is either float probabilities in ``[0, 1]`` with NaN for unknown (the FreMEn
     map server's prediction) or an int8 OccupancyGrid (0..100, -1 unknown), shape
     ``(H, W)``. ``resolution_m`` is the cell size, ``origin`` the map-frame pose of cell
-    (0, 0)'s corner. Raises :class:`CostmapError` on malformed input.
+    (0, 0)'s corner, ``robot_radius_m`` the footprint's radius. Raises
+    :class:`CostmapError` on malformed input.
     """
     cfg = config or CostmapConfig()
+    inscribed = inscribed_radius(cfg, robot_radius_m)
     if not (math.isfinite(resolution_m) and resolution_m > 0):
         raise CostmapError("resolution_m must be a positive finite number")
     if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
@@ -265,7 +298,7 @@ def build_costmap(
     # Quantise down so that cost is monotone (non-strictly) in probability.
     soft = np.floor(p * k) / k
     soft[obstacle | (p < cfg.free_probability)] = 0.0
-    cost = _inflate(obstacle, soft, resolution_m, cfg)
+    cost = _inflate(obstacle, soft, resolution_m, cfg, inscribed)
     return Costmap(
         cost=cost,
         obstacle=obstacle,
@@ -273,6 +306,7 @@ def build_costmap(
         origin=(float(origin[0]), float(origin[1]), float(origin[2])),
         config=cfg,
         probability=p,
+        inscribed_radius_m=float(inscribed),
     )
 
 
@@ -327,8 +361,8 @@ def mark_scan(
     new_obst = np.zeros((r1 - r0, c1 - c0), dtype=bool)
     new_obst[row - r0, col - c0] = True
     d = ndimage.distance_transform_edt(~new_obst) * costmap.resolution_m
-    add = INSCRIBED_COST * _decay(d, cfg)
-    add[d <= cfg.inscribed_radius_m] = LETHAL
+    add = INSCRIBED_COST * _decay(d, cfg, costmap.inscribed_radius_m)
+    add[d <= costmap.inscribed_radius_m] = LETHAL
     cost = costmap.cost.copy()
     obstacle = costmap.obstacle.copy()
     np.maximum(cost[r0:r1, c0:c1], add, out=cost[r0:r1, c0:c1])
@@ -340,6 +374,7 @@ def mark_scan(
         origin=costmap.origin,
         config=cfg,
         probability=costmap.probability,
+        inscribed_radius_m=costmap.inscribed_radius_m,
     )
     return MarkResult(new, marked, dropped)
 

@@ -1,4 +1,5 @@
-"""Global path planning with OMPL on a :class:`~planner.costmap.Costmap`.
+"""Global path planning with OMPL on a :class:`~planner.costmap.Costmap`: the ``ompl``
+:class:`~planner.seams.GlobalPlanner` plugin, :class:`OmplPlanner`.
 
 Poses are ``(x_m, y_m, yaw_rad)`` in the ``map`` frame (REP-103). The output is a list
 of such waypoints from the start pose to the goal pose, spaced about
@@ -9,9 +10,9 @@ OMPL 2.0 Python-binding facts this module relies on (checked against ompl 2.0.1)
 
 * ``SimpleSetup.setStateValidityChecker`` takes a Python callable. Ours is a single
   lookup into a precomputed byte string of free cells (per yaw bin for SE(2)), so the
-  per-state cost is one index operation. Motion checks use OMPL's discrete motion
-  validator at ``validity_resolution_m`` (default: half a cell), set through
-  ``SpaceInformation.setStateValidityCheckingResolution``.
+  per-state cost is one index operation. ``SpaceInformation.setMotionValidator`` takes
+  a Python ``MotionValidator`` subclass: ours checks every cell a segment crosses
+  exactly, instead of sampling at a resolution.
 * ``StateCostIntegralObjective`` cannot be specialised from Python: its ``stateCost``
   is not forwarded to Python overrides. A Python subclass of ``OptimizationObjective``
   *is* forwarded (``motionCost``, ``stateCost``, ``motionCostHeuristic``), so the
@@ -37,6 +38,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -46,15 +48,14 @@ from ompl import util as ou
 from scipy import ndimage
 
 from planner.costmap import LETHAL, Costmap
+from planner.robot import RobotModel
+from planner.seams import Plan, PlanFailed, PlanFailure
 
 __all__ = [
     "CostmapObjective",
-    "GlobalPlanner",
-    "GlobalPlannerConfig",
-    "Plan",
-    "PlanFailure",
+    "OmplPlanner",
+    "OmplPlannerConfig",
     "PlannerType",
-    "PlanningError",
     "Pose2D",
     "StateSpaceType",
     "seed_ompl",
@@ -92,33 +93,30 @@ class StateSpaceType(enum.Enum):
     SE2 = "se2"
 
 
-class PlanFailure(enum.Enum):
-    """Why a plan could not be made (reported in ``{ns}/nav/status``)."""
-
-    START_OCCUPIED = "start_occupied"  # also: off the map, or not finite
-    GOAL_OCCUPIED = "goal_occupied"
-    NO_PATH = "no_path"  # proved: start and goal lie in different free regions
-    TIMEOUT = "timeout"  # no exact solution within the time budget
-
-
-class PlanningError(Exception):
-    """A typed planning failure."""
-
-    def __init__(self, failure: PlanFailure, message: str = "") -> None:
-        super().__init__(f"{failure.value}: {message}" if message else failure.value)
-        self.failure = failure
-
-
 @dataclass(frozen=True)
-class GlobalPlannerConfig:
-    """Global planner parameters.
+class OmplPlannerConfig:
+    """The ``ompl`` global planner (``global_planner: {plugin: ompl, ...}``).
 
-    ``cost_weight`` scales the costmap cost in the objective: a metre through cells of
-    cost ``c`` costs ``1 + cost_weight * c`` metres. ``time_budget_s`` bounds the search
-    for the first solution; optimising planners then refine for ``refine_time_s`` (still
-    within the budget). ``simplify_time_s`` bounds simplification and smoothing.
+    Attributes:
+        plugin: the registered name that selects this planner.
+        planner: OMPL's own planner: rrtconnect | rrtstar | informedrrtstar | prmstar |
+            bitstar.
+        state_space: r2 (a point, the costmap inflated by the robot's radius) or se2
+            (the robot's rectangle, per yaw bin).
+        time_budget_s: bounds the search for the first solution; optimising planners
+            then refine for ``refine_time_s`` (still within the budget).
+        simplify_time_s: bounds simplification and smoothing.
+        cost_weight: a metre through cells of cost ``c`` costs ``1 + cost_weight * c``
+            metres.
+        cost_sample_spacing_m: the objective samples the cost this far apart.
+        range_m: the planner's longest edge; 0: OMPL's default.
+        smooth, shortcut_iterations: post-processing.
+        waypoint_spacing_m: the plan's waypoints are about this far apart.
+        yaw_bins: SE(2) only: the footprint is rasterised for this many yaws.
+        ompl_log_level: debug | info | warn | error | none.
     """
 
+    plugin: Literal["ompl"] = "ompl"
     planner: PlannerType = PlannerType.RRT_CONNECT
     state_space: StateSpaceType = StateSpaceType.R2
     time_budget_s: float = 1.0
@@ -126,17 +124,14 @@ class GlobalPlannerConfig:
     simplify_time_s: float = 0.05
     cost_weight: float = 2.0
     cost_sample_spacing_m: float = 0.2
-    range_m: float = 0.0  # planner's max edge length; 0 = OMPL's default
-    validity_resolution_m: float = 0.0  # 0 = half a costmap cell
+    range_m: float = 0.0
     smooth: bool = True
     shortcut_iterations: int = 200
     waypoint_spacing_m: float = 0.1
-    footprint_length_m: float = 0.7  # SE(2) only: rectangle along base_link x
-    footprint_width_m: float = 0.6
     yaw_bins: int = 16
     # OMPL warns on every informed-planner query that a Python objective has no
     # cost-to-go function (the bindings cannot accept one), so default to errors only.
-    ompl_log_level: str = "error"  # debug | info | warn | error | none
+    ompl_log_level: str = "error"
 
     def __post_init__(self) -> None:
         if not (self.time_budget_s > 0 and math.isfinite(self.time_budget_s)):
@@ -147,18 +142,6 @@ class GlobalPlannerConfig:
             raise ValueError("spacings must be positive")
         if self.yaw_bins < 1:
             raise ValueError("yaw_bins must be >= 1")
-
-
-@dataclass(frozen=True)
-class Plan:
-    """A planned path: waypoints ``(x_m, y_m, yaw_rad)`` in the map frame, start first."""
-
-    waypoints: list[Pose2D]
-    length_m: float
-    cost: float  # the objective's value of the final path, in metres-equivalent
-    time_to_first_solution_s: float
-    planning_time_s: float  # search + refinement + post-processing
-    planner: str
 
 
 _LOG_LEVELS = {
@@ -366,15 +349,71 @@ def _footprint_kernel(
     return np.asarray((np.abs(u) <= 0.5 * length_m + slack) & (np.abs(v) <= 0.5 * width_m + slack))
 
 
-class GlobalPlanner:
-    """OMPL planning on one costmap. Build a new instance when the costmap changes.
+class OmplPlanner:
+    """The ``ompl`` global planner: OMPL on the costmap it was last given.
 
-    Not thread-safe: one :meth:`plan` at a time per instance.
+    The OMPL problem built for a costmap (validity grids, free regions, objectives) is
+    kept for the current and the previous costmap, so going back to the map's costmap
+    after planning on one with the scan marked in costs nothing. Not thread-safe: one
+    call at a time per instance.
     """
 
-    def __init__(self, costmap: Costmap, config: GlobalPlannerConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: OmplPlannerConfig | None = None,
+        robot: RobotModel | None = None,
+        costmap: Costmap | None = None,
+    ) -> None:
+        self.config = config or OmplPlannerConfig()
+        self.robot = robot or RobotModel()
+        self._current: _OmplProblem | None = None
+        self._previous: _OmplProblem | None = None
+        if costmap is not None:
+            self.set_costmap(costmap)
+
+    @property
+    def costmap(self) -> Costmap | None:
+        return self._current.costmap if self._current is not None else None
+
+    def set_costmap(self, costmap: Costmap) -> None:
+        cur, prev = self._current, self._previous
+        if cur is not None and cur.costmap is costmap:
+            return
+        if prev is not None and prev.costmap is costmap:
+            self._current, self._previous = prev, cur
+            return
+        self._current, self._previous = _OmplProblem(costmap, self.config, self.robot), cur
+
+    def _problem(self) -> _OmplProblem:
+        if self._current is None:
+            raise RuntimeError("OmplPlanner.set_costmap must be called before planning")
+        return self._current
+
+    def plan(self, start: Pose2D, goal: Pose2D, now_s: float = 0.0) -> Plan | PlanFailed:
+        """Plan from ``start`` to ``goal`` (map-frame poses); OMPL's costs do not depend
+        on ``now_s``."""
+        return self._problem().plan(start, goal)
+
+    def is_valid(self, pose: Pose2D) -> bool:
+        """Whether the robot may stand at ``pose`` (map frame)."""
+        return self._problem().is_valid(pose)
+
+    def path_valid(self, pts: npt.ArrayLike) -> bool:
+        """Exact validity of a polyline of ``(x, y[, yaw])`` map-frame points."""
+        return self._problem().path_valid(pts)
+
+    def path_cost(self, xy: list[list[float]] | list[tuple[float, float]]) -> float:
+        """Objective value of a polyline in the map frame (metres-equivalent)."""
+        return self._problem().path_cost(xy)
+
+
+class _OmplProblem:
+    """Everything OMPL needs for one costmap, and the queries on it."""
+
+    def __init__(self, costmap: Costmap, config: OmplPlannerConfig, robot: RobotModel) -> None:
         self.costmap = costmap
-        self.config = cfg = config or GlobalPlannerConfig()
+        self.config = cfg = config
+        self.robot = robot
         ou.setLogLevel(getattr(ou, _LOG_LEVELS.get(cfg.ompl_log_level, "LOG_WARN")))
         self._grid = _Grid(costmap)
         # 8-connected regions prove NO_PATH: a continuous path between two free cells
@@ -463,7 +502,7 @@ class GlobalPlanner:
         for k in range(cfg.yaw_bins):
             yaw = 2.0 * math.pi * k / cfg.yaw_bins
             kernel = _footprint_kernel(
-                cfg.footprint_length_m, cfg.footprint_width_m, yaw, cm.resolution_m
+                self.robot.length_m, self.robot.width_m, yaw, cm.resolution_m
             )
             hit = ndimage.binary_dilation(cm.obstacle, structure=kernel)
             out.append(np.asarray(cm.free & ~hit))
@@ -505,20 +544,20 @@ class GlobalPlanner:
             return False
         return bool(self._valid(self._state(pose)))
 
-    def plan(self, start: Pose2D, goal: Pose2D) -> Plan:
-        """Plan from ``start`` to ``goal`` (map-frame poses). Raises :class:`PlanningError`."""
+    def plan(self, start: Pose2D, goal: Pose2D) -> Plan | PlanFailed:
+        """Plan from ``start`` to ``goal`` (map-frame poses)."""
         t0 = time.perf_counter()
         cfg = self.config
         start = (float(start[0]), float(start[1]), float(start[2]))
         goal = (float(goal[0]), float(goal[1]), float(goal[2]))
         if not self.is_valid(start):
-            raise PlanningError(PlanFailure.START_OCCUPIED, f"start {start}")
+            return PlanFailed(PlanFailure.START_OCCUPIED, f"start {start}")
         if not self.is_valid(goal):
-            raise PlanningError(PlanFailure.GOAL_OCCUPIED, f"goal {goal}")
+            return PlanFailed(PlanFailure.GOAL_OCCUPIED, f"goal {goal}")
         rs, cs, _ = self.costmap.world_to_cell(start[0], start[1])
         rg, cg, _ = self.costmap.world_to_cell(goal[0], goal[1])
         if self._labels[int(rs), int(cs)] != self._labels[int(rg), int(cg)]:
-            raise PlanningError(PlanFailure.NO_PATH, "start and goal are in separate regions")
+            return PlanFailed(PlanFailure.NO_PATH, "start and goal are in separate regions")
         if math.hypot(goal[0] - start[0], goal[1] - start[1]) < 1e-9 and not self._se2:
             return Plan([start, goal], 0.0, 0.0, 0.0, time.perf_counter() - t0, "trivial")
 
@@ -536,9 +575,7 @@ class GlobalPlanner:
         ss.solve(first_ptc)
         t_first = time.perf_counter() - t0
         if not ss.haveExactSolutionPath():
-            raise PlanningError(
-                PlanFailure.TIMEOUT, f"no solution within {cfg.time_budget_s:.3f} s"
-            )
+            return PlanFailed(PlanFailure.TIMEOUT, f"no solution within {cfg.time_budget_s:.3f} s")
         remaining = min(cfg.refine_time_s, cfg.time_budget_s - t_first)
         if cfg.planner is not PlannerType.RRT_CONNECT:
             if remaining > 1e-3:
@@ -688,7 +725,7 @@ def _densify(pts: FloatArray, spacing: float, se2: bool) -> FloatArray:
     return np.vstack([out, pts[-1:]])
 
 
-def _shortcut(planner: GlobalPlanner, pts: FloatArray, iterations: int) -> FloatArray:
+def _shortcut(planner: _OmplProblem, pts: FloatArray, iterations: int) -> FloatArray:
     """Deterministic cost-checked shortcutting: try to join vertex i directly to later
     vertices, keeping a shortcut only if it is valid and lowers the objective."""
     xy = [tuple(p[:2]) for p in pts]

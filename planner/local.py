@@ -1,10 +1,12 @@
 """Local control: a dynamic-window (DWA) controller that follows the global plan and
 avoids what the live laser scan shows, plus a goal checker and a progress monitor.
 
-Frames: the robot pose and the plan are in the ``map`` frame (REP-103, metres, yaw CCW
-radians); velocities are in ``base_link`` (``v`` forward m/s, ``w`` yaw rate rad/s).
-Scan beams are ``ranges_m``/``angles_rad`` in the ``laser`` frame, whose pose in
-``base_link`` is ``laser_pose``.
+:class:`DwaController` is the ``dwa`` :class:`~planner.seams.Controller` plugin. Frames:
+the robot pose and the plan are in the ``map`` frame (REP-103, metres, yaw CCW radians);
+velocities are in ``base_link`` (``v`` forward m/s, ``w`` yaw rate rad/s). Scan beams are
+``ranges_m``/``angles_rad`` in the ``laser`` frame, whose pose in ``base_link`` is
+``laser_pose``. The footprint radius and the velocity and acceleration limits are the
+robot's (:class:`~planner.robot.RobotModel`); :class:`DwaConfig` holds the tuning.
 
 How a step works (all vectorised; no Python loop over beams, samples or steps):
 
@@ -16,30 +18,32 @@ How a step works (all vectorised; no Python loop over beams, samples or steps):
    over ``horizon_s`` (samples x steps array of poses in ``base_link``).
 3. The clearance of every rollout pose is read from the distance grid. A sample is
    admissible only if the robot can brake to a stop, at ``max_decel_mps2``, before the
-   first pose closer than ``robot_radius_m + safety_margin_m`` to a hit point.
+   first pose closer than ``radius_m + safety_margin_m`` to a hit point.
 4. Admissible samples are scored on distance to the path, progress towards a carrot
    point ``lookahead_m`` along the plan, heading, clearance, speed and the map cost;
-   if none is admissible the controller brakes as hard as allowed (``blocked``).
+   if none is admissible the controller brakes as hard as allowed (``blocked``), or,
+   standing still and facing away from the path, turns towards it on the spot.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
 from planner.costmap import Costmap
+from planner.robot import RobotModel
+from planner.seams import ControlOutput, Scan
 
 __all__ = [
-    "ControlOutput",
-    "ControllerConfig",
+    "DwaConfig",
     "DwaController",
     "GoalChecker",
     "ProgressMonitor",
-    "Scan",
 ]
 
 Pose2D = tuple[float, float, float]
@@ -47,21 +51,34 @@ FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
-    """DWA parameters; defaults are the SCITOS-G5 limits."""
+class DwaConfig:
+    """Tuning of the ``dwa`` controller (``controller: {plugin: dwa, ...}``).
 
-    max_speed_mps: float = 0.6
-    min_speed_mps: float = 0.0  # no reversing under DWA: the scan does not see behind
-    max_yaw_rate_radps: float = 1.0
-    max_accel_mps2: float = 0.5
-    max_decel_mps2: float = 1.0
-    max_yaw_accel_radps2: float = 2.0
+    Attributes:
+        plugin: the registered name that selects this controller.
+        min_speed_mps: the slowest forward command; 0: no reversing, the scan does not
+            see behind.
+        control_period_s: one step of the node's clock; also the dynamic window's dt.
+        horizon_s, rollout_dt_s: how far and how finely each sample is rolled out.
+        v_samples, w_samples: samples per axis of the dynamic window.
+        safety_margin_m: a rollout closer than radius + this to a hit point collides.
+        lookahead_m: the carrot's distance along the plan.
+        local_grid_size_m, local_grid_resolution_m: the robot-centred scan grid.
+        path_weight, progress_weight, heading_weight, clearance_weight, speed_weight,
+            map_cost_weight: the scoring terms.
+        goal_xy_tolerance_m, goal_yaw_tolerance_rad: goal reached within these.
+        rotate_gain: rad/s per rad of yaw error when turning on the spot.
+        turn_in_place_rad: blocked, still, and the carrot this far off the heading:
+            turn towards it on the spot.
+    """
+
+    plugin: Literal["dwa"] = "dwa"
+    min_speed_mps: float = 0.0
     control_period_s: float = 0.1
     horizon_s: float = 1.5
     rollout_dt_s: float = 0.1
     v_samples: int = 11
     w_samples: int = 21
-    robot_radius_m: float = 0.35
     safety_margin_m: float = 0.05
     lookahead_m: float = 1.0
     local_grid_size_m: float = 6.0
@@ -74,41 +91,16 @@ class ControllerConfig:
     map_cost_weight: float = 0.5
     goal_xy_tolerance_m: float = 0.2
     goal_yaw_tolerance_rad: float = 0.2
-    rotate_gain: float = 1.5  # rad/s per rad of yaw error when turning on the goal
+    rotate_gain: float = 1.5
+    turn_in_place_rad: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.max_speed_mps <= 0 or self.max_yaw_rate_radps <= 0:
-            raise ValueError("speed limits must be positive")
-        if min(self.max_accel_mps2, self.max_decel_mps2, self.max_yaw_accel_radps2) <= 0:
-            raise ValueError("acceleration limits must be positive")
+        if not (self.control_period_s > 0 and math.isfinite(self.control_period_s)):
+            raise ValueError("control_period_s must be positive and finite")
         if self.v_samples < 2 or self.w_samples < 2:
             raise ValueError("need at least two samples per axis")
         if self.rollout_dt_s <= 0 or self.horizon_s < self.rollout_dt_s:
             raise ValueError("need 0 < rollout_dt_s <= horizon_s")
-
-
-@dataclass(frozen=True)
-class Scan:
-    """A laser scan: beams in the laser frame and the laser's pose in ``base_link``."""
-
-    ranges_m: FloatArray
-    angles_rad: FloatArray
-    laser_pose: Pose2D = (0.0, 0.0, 0.0)
-    range_min_m: float = 0.05
-    range_max_m: float = 30.0
-
-
-@dataclass(frozen=True)
-class ControlOutput:
-    """One controller step's command and diagnostics."""
-
-    v_mps: float
-    w_radps: float
-    blocked: bool  # no admissible trajectory that moves forward (braking or turning)
-    goal_reached: bool
-    clearance_m: float  # nearest scan hit from base_link's origin (inf if none)
-    dropped_beams: int  # NaN / out-of-range / outside the local grid
-    admissible: int  # number of admissible samples
 
 
 class GoalChecker:
@@ -157,14 +149,22 @@ class DwaController:
     """Dynamic-window controller (see the module docstring). Stateless between steps
     apart from precomputed tables, so one instance may follow many plans."""
 
-    def __init__(self, config: ControllerConfig | None = None) -> None:
-        self.config = cfg = config or ControllerConfig()
+    def __init__(self, config: DwaConfig | None = None, robot: RobotModel | None = None) -> None:
+        self.config = cfg = config or DwaConfig()
+        self.robot = robot or RobotModel()
         n = int(round(cfg.local_grid_size_m / cfg.local_grid_resolution_m))
         self._n = n + (n % 2)  # even, so base_link sits on a cell corner
         self._half_m = 0.5 * self._n * cfg.local_grid_resolution_m
         steps = int(round(cfg.horizon_s / cfg.rollout_dt_s))
         self._t = cfg.rollout_dt_s * np.arange(1, steps + 1)  # (T,)
         self.goal_checker = GoalChecker(cfg.goal_xy_tolerance_m, cfg.goal_yaw_tolerance_rad)
+
+    @property
+    def control_period_s(self) -> float:
+        return self.config.control_period_s
+
+    def goal_reached(self, pose: Pose2D, goal: Pose2D) -> bool:
+        return self.goal_checker.reached(pose, goal)
 
     # -- scan -------------------------------------------------------------------------
 
@@ -198,16 +198,16 @@ class DwaController:
     # -- rollouts ---------------------------------------------------------------------
 
     def _window(self, v0: float, w0: float) -> tuple[FloatArray, FloatArray]:
-        cfg = self.config
+        cfg, lim = self.config, self.robot
         dt = cfg.control_period_s
-        v_lo = max(cfg.min_speed_mps, v0 - cfg.max_decel_mps2 * dt)
-        v_hi = min(cfg.max_speed_mps, v0 + cfg.max_accel_mps2 * dt)
+        v_lo = max(cfg.min_speed_mps, v0 - lim.max_decel_mps2 * dt)
+        v_hi = min(lim.max_speed_mps, v0 + lim.max_accel_mps2 * dt)
         if v_lo > v_hi:  # measured speed outside the limits: head back inside
-            v_lo = v_hi = float(np.clip(v0, cfg.min_speed_mps, cfg.max_speed_mps))
-        w_lo = max(-cfg.max_yaw_rate_radps, w0 - cfg.max_yaw_accel_radps2 * dt)
-        w_hi = min(cfg.max_yaw_rate_radps, w0 + cfg.max_yaw_accel_radps2 * dt)
+            v_lo = v_hi = float(np.clip(v0, cfg.min_speed_mps, lim.max_speed_mps))
+        w_lo = max(-lim.max_yaw_rate_radps, w0 - lim.max_yaw_accel_radps2 * dt)
+        w_hi = min(lim.max_yaw_rate_radps, w0 + lim.max_yaw_accel_radps2 * dt)
         if w_lo > w_hi:
-            w_lo = w_hi = float(np.clip(w0, -cfg.max_yaw_rate_radps, cfg.max_yaw_rate_radps))
+            w_lo = w_hi = float(np.clip(w0, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps))
         vs = np.linspace(v_lo, v_hi, cfg.v_samples)
         ws = np.unique(np.concatenate([np.linspace(w_lo, w_hi, cfg.w_samples), [0.0]]))
         ws = ws[(ws >= w_lo) & (ws <= w_hi)]
@@ -244,7 +244,7 @@ class DwaController:
         soft term. Never raises on bad scan data; an unusable pose or plan stops the
         robot (``blocked``).
         """
-        cfg = self.config
+        cfg, lim = self.config, self.robot
         path = np.asarray(plan, dtype=float)
         v0, w0 = (float(velocity[0]), float(velocity[1]))
         if not (math.isfinite(v0) and math.isfinite(w0)):
@@ -294,13 +294,13 @@ class DwaController:
         clear = np.where(
             on_grid, dist_grid[np.clip(gr, 0, self._n - 1), np.clip(gc, 0, self._n - 1)], np.inf
         )
-        limit = cfg.robot_radius_m + cfg.safety_margin_m
+        limit = lim.radius_m + cfg.safety_margin_m
         hit = clear < limit  # (S, T)
         first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(self._t))
         # Distance travelled before the first colliding pose (the previous step).
         t_free = np.where(first > 0, self._t[np.maximum(first - 1, 0)], 0.0)
         free_dist = np.abs(v) * t_free
-        stop_dist = v**2 / (2.0 * cfg.max_decel_mps2)
+        stop_dist = v**2 / (2.0 * lim.max_decel_mps2)
         collides = first < len(self._t)
         admissible = ~collides | ((stop_dist + np.abs(v) * cfg.control_period_s) < free_dist)
         # Inside the safety margin every rollout "collides" at its first step, and a
@@ -312,10 +312,10 @@ class DwaController:
             away = (clear.min(axis=1) >= here) & (clear[:, -1] > here + res)
             admissible |= (v == 0.0) | away
         # Already inside the robot's radius: only turning on the spot or braking is safe.
-        if nearest < cfg.robot_radius_m:
+        if nearest < lim.radius_m:
             admissible &= v <= 0.0
         if not admissible.any():
-            return self._brake(v0, w0, nearest, dropped, 0)
+            return self._turn_or_brake(pose, path, v0, w0, nearest, dropped, 0)
 
         ex, ey, eth = x[:, -1], y[:, -1], th[:, -1]
         d_path = np.min(np.hypot(ex[:, None] - wx[None, :], ey[:, None] - wy[None, :]), axis=1)
@@ -328,7 +328,7 @@ class DwaController:
             + cfg.progress_weight * d_carrot
             + cfg.heading_weight * heading_err
             + cfg.clearance_weight / np.maximum(min_clear, 1e-3)
-            + cfg.speed_weight * (cfg.max_speed_mps - v) / cfg.max_speed_mps
+            + cfg.speed_weight * (lim.max_speed_mps - v) / lim.max_speed_mps
         )
         if costmap is not None and cfg.map_cost_weight > 0:
             mx = pose[0] + c * x - s * y
@@ -336,7 +336,7 @@ class DwaController:
             score = score + cfg.map_cost_weight * costmap.cost_at(mx, my).mean(axis=1)
         score = np.where(admissible, score, np.inf)
         best = int(np.argmin(score))
-        return ControlOutput(
+        out = ControlOutput(
             v_mps=float(v[best]),
             w_radps=float(w[best]),
             # Blocked means no admissible way forward, even when turning on the spot is.
@@ -346,6 +346,50 @@ class DwaController:
             dropped_beams=dropped,
             admissible=int(admissible.sum()),
         )
+        if out.blocked:
+            turn = self._turn_to_path(pose, path, v0, w0, nearest)
+            if turn is not None:
+                return replace(out, v_mps=0.0, w_radps=turn, blocked=False, turning_in_place=True)
+        return out
+
+    def _turn_or_brake(
+        self,
+        pose: Pose2D,
+        path: FloatArray,
+        v0: float,
+        w0: float,
+        nearest: float,
+        dropped: int,
+        admissible: int,
+    ) -> ControlOutput:
+        turn = self._turn_to_path(pose, path, v0, w0, nearest)
+        if turn is None:
+            return self._brake(v0, w0, nearest, dropped, admissible)
+        return ControlOutput(0.0, turn, False, False, nearest, dropped, admissible,
+                             turning_in_place=True)
+
+    def _turn_to_path(
+        self, pose: Pose2D, path: FloatArray, v0: float, w0: float, clearance_m: float
+    ) -> float | None:
+        """The yaw rate that turns a blocked robot towards its path's carrot, or None when
+        it already faces it (then it is blocked for real), is moving, or something
+        touches it."""
+        cfg, lim = self.config, self.robot
+        if clearance_m < lim.radius_m or abs(v0) > 1e-3:
+            return None
+        d = np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])
+        i = int(np.argmin(d))
+        ahead = np.flatnonzero(d[i:] >= cfg.lookahead_m)
+        j = i + int(ahead[0]) if ahead.size else len(path) - 1
+        err = math.remainder(
+            math.atan2(path[j, 1] - pose[1], path[j, 0] - pose[0]) - pose[2], 2.0 * math.pi
+        )
+        if abs(err) < cfg.turn_in_place_rad:
+            return None
+        w_goal = float(np.clip(cfg.rotate_gain * err, -lim.max_yaw_rate_radps,
+                               lim.max_yaw_rate_radps))
+        dw = lim.max_yaw_accel_radps2 * cfg.control_period_s
+        return float(np.clip(w_goal, w0 - dw, w0 + dw))
 
     def _brake(
         self,
@@ -356,23 +400,23 @@ class DwaController:
         admissible: int,
         goal_reached: bool = False,
     ) -> ControlOutput:
-        cfg = self.config
-        dt = cfg.control_period_s
-        v = math.copysign(max(abs(v0) - cfg.max_decel_mps2 * dt, 0.0), v0)
-        w = math.copysign(max(abs(w0) - cfg.max_yaw_accel_radps2 * dt, 0.0), w0)
+        lim = self.robot
+        dt = self.config.control_period_s
+        v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
+        w = math.copysign(max(abs(w0) - lim.max_yaw_accel_radps2 * dt, 0.0), w0)
         return ControlOutput(v, w, not goal_reached, goal_reached, nearest, dropped, admissible)
 
     def _rotate_to(
         self, yaw_err: float, v0: float, w0: float, nearest: float, dropped: int
     ) -> ControlOutput:
         """Turn on the spot towards the goal yaw (a circular footprint sweeps nothing)."""
-        cfg = self.config
+        cfg, lim = self.config, self.robot
         dt = cfg.control_period_s
         err = math.remainder(yaw_err, 2.0 * math.pi)
         w_goal = float(
-            np.clip(cfg.rotate_gain * err, -cfg.max_yaw_rate_radps, cfg.max_yaw_rate_radps)
+            np.clip(cfg.rotate_gain * err, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps)
         )
-        dw = cfg.max_yaw_accel_radps2 * dt
+        dw = lim.max_yaw_accel_radps2 * dt
         w = float(np.clip(w_goal, w0 - dw, w0 + dw))
-        v = math.copysign(max(abs(v0) - cfg.max_decel_mps2 * dt, 0.0), v0)
+        v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
         return ControlOutput(v, w, False, False, nearest, dropped, 1)

@@ -6,6 +6,11 @@ latest costmap (:meth:`Navigator.set_costmap`), goals (:meth:`Navigator.set_goal
 with the time (:meth:`Navigator.step`); each step returns the velocity command and the
 status for ``{ns}/nav/status``. Nothing here talks to anything or reads a clock.
 
+It plans, controls and recovers through the plugin seams of :mod:`planner.seams`: a
+:class:`~planner.seams.GlobalPlanner`, a :class:`~planner.seams.Controller` and a
+:class:`~planner.seams.Recovery` per motion recovery in the sequence, given as instances
+(:mod:`planner.plugins` makes them from config by name).
+
 Frames and units as in :mod:`planner.local`: poses ``(x_m, y_m, yaw_rad)`` in the map
 frame, velocities in ``base_link``, times in seconds (any epoch; the node's clock).
 
@@ -21,7 +26,7 @@ Sequencing:
   failure during recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
-  closed door in the scan). Either starts the next recovery from
+  closed door in the scan); turning on the spot to face the path is neither. Either starts the next recovery from
   :class:`RecoveryManager` (every event counted); when the sequence is exhausted the
   goal fails with the last planning failure, or ``stuck``.
 """
@@ -30,16 +35,25 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from planner.costmap import Costmap, mark_scan
-from planner.global_planner import GlobalPlanner, GlobalPlannerConfig, Plan, PlanningError
-from planner.local import ControllerConfig, DwaController, ProgressMonitor, Scan
-from planner.recovery import RecoveryAction, RecoveryBehaviour, RecoveryConfig, RecoveryManager
+from planner.local import ProgressMonitor
+from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
+from planner.seams import Controller, GlobalPlanner, Plan, PlanFailed, Recovery, Scan
 
-__all__ = ["NavFailure", "NavInput", "NavState", "NavStep", "Navigator", "NavigatorConfig"]
+__all__ = [
+    "TERMINAL",
+    "NavFailure",
+    "NavInput",
+    "NavState",
+    "NavStep",
+    "Navigator",
+    "NavigatorConfig",
+]
 
 Pose2D = tuple[float, float, float]
 
@@ -74,14 +88,22 @@ _FATAL_ON_MAP = (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED, NavFailure
 
 @dataclass(frozen=True)
 class NavigatorConfig:
-    planner: GlobalPlannerConfig = field(default_factory=GlobalPlannerConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    """The sequencing's parameters.
+
+    Attributes:
+        recovery: the recovery sequence (and the behaviours' parameters).
+        progress_required_movement_m, progress_time_allowance_s: stuck when the robot
+            has not moved this far (m) for this long (s).
+        blocked_timeout_s: stuck when the controller finds no admissible trajectory
+            this long (s).
+        backup_lookahead_m: a backing-up recovery stops when this far behind is lethal.
+    """
+
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
     progress_required_movement_m: float = 0.3
     progress_time_allowance_s: float = 10.0
-    blocked_timeout_s: float = 2.0  # no admissible trajectory this long: stuck
-    turn_in_place_rad: float = 0.5  # blocked and the path this far off: turn on the spot
-    backup_lookahead_m: float = 0.1  # BACK_UP stops when this far behind is lethal
+    blocked_timeout_s: float = 2.0
+    backup_lookahead_m: float = 0.1
 
     def __post_init__(self) -> None:
         if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0:
@@ -112,11 +134,33 @@ class NavStep:
 
 
 class Navigator:
-    """See the module docstring. Not thread-safe: call from one thread."""
+    """See the module docstring. Not thread-safe: call from one thread.
 
-    def __init__(self, config: NavigatorConfig | None = None) -> None:
+    Args:
+        config: the sequencing's parameters.
+        planner: the global planner; :meth:`set_costmap` may replace it.
+        controller: the local controller.
+        recoveries: the motion recovery for each action of the sequence other than
+            ``replan_with_scan`` (which the navigator does itself).
+    """
+
+    def __init__(
+        self,
+        config: NavigatorConfig | None,
+        *,
+        planner: GlobalPlanner,
+        controller: Controller,
+        recoveries: Mapping[RecoveryAction, Recovery],
+    ) -> None:
         self.config = cfg = config or NavigatorConfig()
-        self.controller = DwaController(cfg.controller)
+        missing = {
+            a for a in cfg.recovery.sequence if a is not RecoveryAction.REPLAN_WITH_SCAN
+        } - set(recoveries)
+        if missing:
+            raise ValueError(f"no recovery behaviour for {sorted(a.value for a in missing)}")
+        self.planner = planner
+        self.controller = controller
+        self.recoveries = dict(recoveries)
         self.recovery = RecoveryManager(cfg.recovery)
         self.progress = ProgressMonitor(
             cfg.progress_required_movement_m, cfg.progress_time_allowance_s
@@ -129,12 +173,11 @@ class Navigator:
         self.plan: Plan | None = None
         self.planning_failures = 0
         self._costmap: Costmap | None = None
-        self._planner: GlobalPlanner | None = None
         self._marked: Costmap | None = None  # the map with live scans marked in
         self._replan = False
         self._in_recovery = False
         self._last_failure: NavFailure | None = None
-        self._behaviour: RecoveryBehaviour | None = None
+        self._behaviour: Recovery | None = None
         self._blocked_since: float | None = None
         self._recovered_at: Pose2D | None = None
         self._goal_seq = 0
@@ -146,9 +189,12 @@ class Navigator:
         return self._costmap
 
     def set_costmap(self, costmap: Costmap, planner: GlobalPlanner | None = None) -> None:
-        """A new base costmap (a new predicted map). ``planner`` may be prebuilt on it."""
+        """A new base costmap (a new predicted map). ``planner``, if given, replaces the
+        global planner and has been given this costmap already (so the node can prepare
+        it away from the control thread)."""
         self._costmap = costmap
-        self._planner = planner if planner is not None else None
+        if planner is not None:
+            self.planner = planner
         if self.state is NavState.FOLLOWING:
             self._replan = True
 
@@ -213,26 +259,19 @@ class Navigator:
 
     # -- planning -------------------------------------------------------------------
 
-    def _planner_for(self, costmap: Costmap) -> GlobalPlanner:
-        if costmap is self._costmap:
-            if self._planner is None or self._planner.costmap is not costmap:
-                self._planner = GlobalPlanner(costmap, self.config.planner)
-            return self._planner
-        return GlobalPlanner(costmap, self.config.planner)
-
-    def _try_plan(self, pose: Pose2D, count: bool = True) -> Plan | NavFailure:
+    def _try_plan(self, pose: Pose2D, now_s: float, count: bool = True) -> Plan | NavFailure:
         assert self._costmap is not None and self.goal is not None
-        cm = self._marked if self._marked is not None else self._costmap
-        try:
-            return self._planner_for(cm).plan(pose, self.goal)
-        except PlanningError as exc:
+        self.planner.set_costmap(self._marked if self._marked is not None else self._costmap)
+        result = self.planner.plan(pose, self.goal, now_s)
+        if isinstance(result, PlanFailed):
             if count:
                 self.planning_failures += 1
-                self.message = str(exc)
-            return NavFailure(exc.failure.value)
+                self.message = str(result)
+            return NavFailure(result.failure.value)
+        return result
 
     def _plan_now(self, pose: Pose2D, inp: NavInput) -> tuple[float, float, Plan | None]:
-        result = self._try_plan(pose)
+        result = self._try_plan(pose, inp.now_s)
         if isinstance(result, Plan):
             self._start_following(result, pose, inp.now_s)
             return 0.0, 0.0, result
@@ -263,11 +302,12 @@ class Navigator:
         new_plan: Plan | None = None
         if self._replan:
             self._replan = False
-            result = self._try_plan(pose, count=False)  # on failure the old plan stands
+            # On failure the old plan stands.
+            result = self._try_plan(pose, inp.now_s, count=False)
             if isinstance(result, Plan):
                 self.plan = new_plan = result
                 self.message = f"replanned on the new map: {result.length_m:.1f} m"
-        if self.controller.goal_checker.reached(pose, self.goal):
+        if self.controller.goal_reached(pose, self.goal):
             self.state = NavState.SUCCEEDED
             self.message = "goal reached"
             return 0.0, 0.0, new_plan
@@ -279,13 +319,11 @@ class Navigator:
             self.state = NavState.SUCCEEDED
             self.message = "goal reached"
             return 0.0, 0.0, new_plan
+        if out.turning_in_place:
+            self._blocked_since = None
+            self.progress.update(pose, inp.now_s)
+            return out.v_mps, out.w_radps, new_plan
         if out.blocked:
-            turn = self._turn_to_path(pose, path, inp.velocity, out.clearance_m)
-            if turn is not None:
-                # Facing away from the path (e.g. after a replan): turn on the spot.
-                self._blocked_since = None
-                self.progress.update(pose, inp.now_s)
-                return 0.0, turn, new_plan
             if self._blocked_since is None:
                 self._blocked_since = inp.now_s
         else:
@@ -301,27 +339,6 @@ class Navigator:
             v, w, plan = self._next_recovery(pose, inp, replan_now=False)
             return v, w, plan if plan is not None else new_plan
         return out.v_mps, out.w_radps, new_plan
-
-    def _turn_to_path(
-        self, pose: Pose2D, path: np.ndarray, velocity: tuple[float, float], clearance_m: float
-    ) -> float | None:
-        """The yaw rate that turns a blocked robot towards its path's carrot, or None when
-        it already faces it (then it is blocked for real) or something touches it."""
-        cc = self.config.controller
-        if clearance_m < cc.robot_radius_m or abs(velocity[0]) > 1e-3:
-            return None
-        d = np.hypot(path[:, 0] - pose[0], path[:, 1] - pose[1])
-        i = int(np.argmin(d))
-        ahead = np.flatnonzero(d[i:] >= cc.lookahead_m)
-        j = i + int(ahead[0]) if ahead.size else len(path) - 1
-        err = math.remainder(
-            math.atan2(path[j, 1] - pose[1], path[j, 0] - pose[0]) - pose[2], 2.0 * math.pi
-        )
-        if abs(err) < self.config.turn_in_place_rad:
-            return None
-        w_goal = float(np.clip(cc.rotate_gain * err, -cc.max_yaw_rate_radps, cc.max_yaw_rate_radps))
-        dw = cc.max_yaw_accel_radps2 * cc.control_period_s
-        return float(np.clip(w_goal, velocity[1] - dw, velocity[1] + dw))
 
     def _note_progress(self, pose: Pose2D) -> None:
         ref = self._recovered_at
@@ -355,7 +372,8 @@ class Navigator:
                 return 0.0, 0.0, None
             self.state = NavState.PLANNING
             return self._plan_now(pose, inp)
-        self._behaviour = RecoveryBehaviour(action, pose, inp.now_s, self.config.recovery)
+        self._behaviour = self.recoveries[action]
+        self._behaviour.start(pose, inp.now_s)
         return self._recover(pose, inp)
 
     def _mark(self, pose: Pose2D, scan: Scan | None) -> None:

@@ -1,8 +1,8 @@
 """The patrol executive's pure logic: schedule, undock → waypoints → dock, reports.
 
 Time is Unix seconds given by the caller (the robot's clock, or ``{ns}/clock`` in
-simulation); hours of the schedule are local time, ``utc_offset_s`` east of UTC. Poses
-are ``(x_m, y_m, yaw_rad)`` in the ``map`` frame.
+simulation); hours of the schedule are local time, ``PatrolConfig.utc_offset_s`` east of
+UTC. Poses are ``(x_m, y_m, yaw_rad)`` in the ``map`` frame.
 
 The executive never talks to anything: :meth:`PatrolExecutive.step` takes the latest
 inputs and returns what the node should do (send a goal, cancel, publish the mapping
@@ -45,13 +45,13 @@ _DAY_S = 86400.0
 @dataclass(frozen=True)
 class PatrolSchedule:
     """Start a patrol every ``period_s`` while the local time of day is within
-    ``[start_hour, end_hour)`` on the listed weekdays (0 = Monday)."""
+    ``[start_hour, end_hour)`` on the listed weekdays (0 = Monday). Local time is the
+    stack's time zone (``utc_offset_s``), so a schedule and a naive ISO time agree."""
 
     period_s: float = 600.0
     start_hour: float = 0.0
     end_hour: float = 24.0
     weekdays: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
-    utc_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.period_s <= 0:
@@ -59,27 +59,40 @@ class PatrolSchedule:
         if not 0.0 <= self.start_hour < self.end_hour <= 24.0:
             raise ValueError("need 0 <= start_hour < end_hour <= 24")
 
-    def in_hours(self, now_s: float) -> bool:
-        local = now_s + self.utc_offset_s
+    def in_hours(self, now_s: float, utc_offset_s: float = 0.0) -> bool:
+        local = now_s + utc_offset_s
         hour = (local % _DAY_S) / 3600.0
         # 1970-01-01 was a Thursday (weekday 3).
         weekday = (int(local // _DAY_S) + 3) % 7
         return weekday in self.weekdays and self.start_hour <= hour < self.end_hour
 
-    def is_due(self, now_s: float, last_start_s: float | None) -> bool:
-        if not math.isfinite(now_s) or not self.in_hours(now_s):
+    def is_due(self, now_s: float, last_start_s: float | None, utc_offset_s: float = 0.0) -> bool:
+        if not math.isfinite(now_s) or not self.in_hours(now_s, utc_offset_s):
             return False
         return last_start_s is None or now_s - last_start_s >= self.period_s
 
 
 @dataclass(frozen=True)
 class PatrolConfig:
+    """The routine.
+
+    Attributes:
+        waypoints: visited in order (map frame).
+        dock_pose: base_link on the charger (map frame).
+        undock_distance_m: the undock goal is this far ahead of the dock pose.
+        schedule: when patrols start.
+        utc_offset_s: the time zone of the schedule's hours, east of UTC.
+        low_battery_fraction: below it the patrol goes home.
+        start_battery_fraction: no patrol starts below it.
+    """
+
     waypoints: tuple[Pose2D, ...]
     dock_pose: Pose2D
-    undock_distance_m: float = 0.6  # the undock goal is this far ahead of the dock pose
+    undock_distance_m: float = 0.6
     schedule: PatrolSchedule = field(default_factory=PatrolSchedule)
+    utc_offset_s: float = 0.0
     low_battery_fraction: float = 0.2
-    start_battery_fraction: float = 0.5  # don't start a patrol below this
+    start_battery_fraction: float = 0.5
 
     @property
     def undock_pose(self) -> Pose2D:
@@ -288,7 +301,8 @@ class PatrolExecutive:
                 return self._out()
             if battery is not None and battery < self.config.start_battery_fraction:
                 return self._out()
-            if not self.config.schedule.is_due(inp.now_s, self._last_start):
+            if not self.config.schedule.is_due(inp.now_s, self._last_start,
+                                               self.config.utc_offset_s):
                 return self._out()
             self._last_start = inp.now_s
             self._patrols += 1

@@ -1,10 +1,12 @@
-"""Recovery behaviours as a pure state machine, each event counted per goal.
+"""Recovery behaviours as pure state machines, each event counted per goal.
 
 The sequence (Nav2-like, and Table I's "recovery events" in Krajník et al. 2016):
 add the live obstacles and replan → rotate in place → back up → wait → give up.
-:class:`RecoveryManager` decides *which* recovery runs next; the motion recoveries are
-executed by :class:`RecoveryBehaviour`, which turns poses and times (given by the
-caller, seconds) into velocity commands in ``base_link`` (``v`` m/s, ``w`` rad/s).
+:class:`RecoveryManager` decides *which* recovery runs next. The navigator itself
+replans with the scan; the motion recoveries are :class:`~planner.seams.Recovery`
+plugins (:class:`Rotate`, :class:`BackUp`, :class:`Wait`, registered by action name in
+:mod:`planner.plugins`), which turn poses and times (given by the caller, seconds) into
+velocity commands in ``base_link`` (``v`` m/s, ``w`` rad/s).
 
 A recovery counts as one event when it is started. ``GIVE_UP`` is the outcome when
 the sequence is exhausted and is not itself counted as an event.
@@ -16,12 +18,15 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from planner.seams import BehaviourStep
+
 __all__ = [
-    "BehaviourStep",
+    "BackUp",
     "RecoveryAction",
-    "RecoveryBehaviour",
     "RecoveryConfig",
     "RecoveryManager",
+    "Rotate",
+    "Wait",
 ]
 
 Pose2D = tuple[float, float, float]
@@ -37,8 +42,19 @@ class RecoveryAction(enum.Enum):
 
 @dataclass(frozen=True)
 class RecoveryConfig:
-    """Recovery parameters. ``cycles`` is how many times the whole sequence may run for
-    one goal (progress in between restarts the sequence but not the count limit)."""
+    """The recovery sequence and the behaviours' parameters (``recovery:`` in config).
+
+    Attributes:
+        sequence: the recoveries in the order they are tried; each motion recovery is
+            the plugin registered under its name.
+        cycles: how many times the whole sequence may run for one goal (progress in
+            between restarts the sequence but not the count limit).
+        max_events_per_goal: give up after this many recovery events.
+        rotate_angle_rad, rotate_speed_radps: ``rotate`` turns this far this fast.
+        backup_distance_m, backup_speed_mps: ``back_up`` reverses this far this fast.
+        wait_s: ``wait`` stands still this long.
+        behaviour_timeout_s: a rotate or back-up that has not finished by then fails.
+    """
 
     sequence: tuple[RecoveryAction, ...] = (
         RecoveryAction.REPLAN_WITH_SCAN,
@@ -108,59 +124,70 @@ class RecoveryManager:
         return action
 
 
-@dataclass(frozen=True)
-class BehaviourStep:
-    """A recovery behaviour's command for this control step."""
+class Rotate:
+    """``rotate``: turn on the spot by ``rotate_angle_rad`` (counted from the yaw
+    actually turned, so it ends when the robot has turned, however slowly)."""
 
-    v_mps: float
-    w_radps: float
-    done: bool
-    succeeded: bool
-
-
-class RecoveryBehaviour:
-    """Executes ROTATE, BACK_UP or WAIT from poses (map frame) and times (s).
-
-    Backing up is blind (the laser looks forward), so it is short and slow by default.
-    Non-finite poses are ignored (the command continues until the timeout).
-    """
-
-    def __init__(
-        self, action: RecoveryAction, pose: Pose2D, now_s: float, config: RecoveryConfig
-    ) -> None:
-        if action not in (RecoveryAction.ROTATE, RecoveryAction.BACK_UP, RecoveryAction.WAIT):
-            raise ValueError(f"{action} is not a motion behaviour")
-        self.action = action
+    def __init__(self, config: RecoveryConfig) -> None:
         self.config = config
-        self._start_pose = pose
+        self._start_t = 0.0
+        self._last_yaw = 0.0
+        self._turned = 0.0
+
+    def start(self, pose: Pose2D, now_s: float) -> None:
         self._start_t = now_s
         self._last_yaw = pose[2]
         self._turned = 0.0
 
     def step(self, pose: Pose2D, now_s: float) -> BehaviourStep:
         cfg = self.config
-        elapsed = now_s - self._start_t
-        if self.action is RecoveryAction.WAIT:
-            done = elapsed >= cfg.wait_s
-            return BehaviourStep(0.0, 0.0, done, done)
-        timed_out = elapsed >= cfg.behaviour_timeout_s
-        finite = all(math.isfinite(v) for v in pose)
-        if self.action is RecoveryAction.ROTATE:
-            if finite:
-                self._turned += abs(math.remainder(pose[2] - self._last_yaw, 2.0 * math.pi))
-                self._last_yaw = pose[2]
-            if self._turned >= cfg.rotate_angle_rad:
-                return BehaviourStep(0.0, 0.0, True, True)
-            if timed_out:
-                return BehaviourStep(0.0, 0.0, True, False)
-            return BehaviourStep(0.0, cfg.rotate_speed_radps, False, False)
+        if all(math.isfinite(v) for v in pose):
+            self._turned += abs(math.remainder(pose[2] - self._last_yaw, 2.0 * math.pi))
+            self._last_yaw = pose[2]
+        if self._turned >= cfg.rotate_angle_rad:
+            return BehaviourStep(0.0, 0.0, True, True)
+        if now_s - self._start_t >= cfg.behaviour_timeout_s:
+            return BehaviourStep(0.0, 0.0, True, False)
+        return BehaviourStep(0.0, cfg.rotate_speed_radps, False, False)
+
+
+class BackUp:
+    """``back_up``: reverse ``backup_distance_m``. Blind (the laser looks forward), so
+    short and slow by default; the navigator also stops it before a lethal cell."""
+
+    def __init__(self, config: RecoveryConfig) -> None:
+        self.config = config
+        self._start_pose: Pose2D = (0.0, 0.0, 0.0)
+        self._start_t = 0.0
+
+    def start(self, pose: Pose2D, now_s: float) -> None:
+        self._start_pose = pose
+        self._start_t = now_s
+
+    def step(self, pose: Pose2D, now_s: float) -> BehaviourStep:
+        cfg = self.config
         moved = (
             math.hypot(pose[0] - self._start_pose[0], pose[1] - self._start_pose[1])
-            if finite
+            if all(math.isfinite(v) for v in pose)
             else 0.0
         )
         if moved >= cfg.backup_distance_m:
             return BehaviourStep(0.0, 0.0, True, True)
-        if timed_out:
+        if now_s - self._start_t >= cfg.behaviour_timeout_s:
             return BehaviourStep(0.0, 0.0, True, False)
         return BehaviourStep(-cfg.backup_speed_mps, 0.0, False, False)
+
+
+class Wait:
+    """``wait``: stand still for ``wait_s`` (a person may step out of the way)."""
+
+    def __init__(self, config: RecoveryConfig) -> None:
+        self.config = config
+        self._start_t = 0.0
+
+    def start(self, pose: Pose2D, now_s: float) -> None:
+        self._start_t = now_s
+
+    def step(self, pose: Pose2D, now_s: float) -> BehaviourStep:
+        done = now_s - self._start_t >= self.config.wait_s
+        return BehaviourStep(0.0, 0.0, done, done)

@@ -33,13 +33,9 @@ import numpy.typing as npt
 
 from planner import gridsearch
 from planner.costmap import Costmap, raycast
-from planner.global_planner import (
-    GlobalPlanner,
-    GlobalPlannerConfig,
-    PlanningError,
-    StateSpaceType,
-)
-from planner.local import ControllerConfig, DwaController, Scan
+from planner.global_planner import OmplPlanner, OmplPlannerConfig, StateSpaceType
+from planner.local import DwaConfig, DwaController
+from planner.seams import PlanFailed, Scan
 
 __all__ = ["run_planner_bench"]
 
@@ -52,7 +48,7 @@ def _metric(name: str, value: float, unit: str, target: str | None) -> Metric:
 
 def _sample_pairs(
     costmap: Costmap,
-    planner: GlobalPlanner,
+    planner: OmplPlanner,
     rng: np.random.Generator,
     n: int,
     min_separation_m: float,
@@ -84,18 +80,18 @@ def run_planner_bench(
     maps: Sequence[tuple[str, Costmap]],
     rng: np.random.Generator,
     pairs_per_map: int = 20,
-    planner_config: GlobalPlannerConfig | None = None,
-    controller_config: ControllerConfig | None = None,
+    planner_config: OmplPlannerConfig | None = None,
+    controller_config: DwaConfig | None = None,
     controller_steps: int = 200,
     min_separation_m: float = 2.0,
 ) -> list[Metric]:
     """Run the benchmark (see the module docstring) and return its metrics."""
-    pcfg = planner_config or GlobalPlannerConfig()
+    pcfg = planner_config or OmplPlannerConfig()
     ctrl = DwaController(controller_config)
     angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
     results: list[Metric] = []
     for name, cm in maps:
-        planner = GlobalPlanner(cm, pcfg)
+        planner = OmplPlanner(pcfg, costmap=cm)
         graph = gridsearch.build_graph(cm)
         pairs = _sample_pairs(cm, planner, rng, pairs_per_map, min_separation_m)
         first_s: list[float] = []
@@ -105,9 +101,8 @@ def run_planner_bench(
             sx, sy = (float(v) for v in cm.cell_to_world(a[0], a[1]))
             gx, gy = (float(v) for v in cm.cell_to_world(b[0], b[1]))
             ref = gridsearch.shortest_path(graph, a, [b])[0]
-            try:
-                plan = planner.plan((sx, sy, yaw), (gx, gy, yaw))
-            except PlanningError:
+            plan = planner.plan((sx, sy, yaw), (gx, gy, yaw))
+            if isinstance(plan, PlanFailed):
                 continue
             ok += 1
             first_s.append(plan.time_to_first_solution_s)
@@ -143,7 +138,7 @@ def run_planner_bench(
 def _controller_bench(
     name: str,
     cm: Costmap,
-    planner: GlobalPlanner,
+    planner: OmplPlanner,
     ctrl: DwaController,
     angles: npt.NDArray[np.float64],
     rng: np.random.Generator,
@@ -156,9 +151,8 @@ def _controller_bench(
         a, b = free[rng.integers(len(free), size=2)]
         sx, sy = (float(v) for v in cm.cell_to_world(a[0], a[1]))
         gx, gy = (float(v) for v in cm.cell_to_world(b[0], b[1]))
-        try:
-            plan = planner.plan((sx, sy, 0.0), (gx, gy, 0.0))
-        except PlanningError:
+        plan = planner.plan((sx, sy, 0.0), (gx, gy, 0.0))
+        if isinstance(plan, PlanFailed):
             continue
         plan_xy = np.array(plan.waypoints)
         break
@@ -198,9 +192,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("maps", nargs="+")
     ap.add_argument("--pairs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--planner", default=GlobalPlannerConfig().planner.value)
+    ap.add_argument("--planner", default=OmplPlannerConfig().planner.value)
     ap.add_argument("--se2", action="store_true")
-    ap.add_argument("--cost-weight", type=float, default=GlobalPlannerConfig().cost_weight)
+    ap.add_argument("--cost-weight", type=float, default=OmplPlannerConfig().cost_weight)
     args = ap.parse_args(argv)
     seed_ompl(args.seed)
     maps = []
@@ -209,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         label = os.path.splitext(os.path.basename(path))[0]
         maps.append((label, build_costmap(grid, meta.resolution_m, meta.origin)))
     cfg = replace(
-        GlobalPlannerConfig(),
+        OmplPlannerConfig(),
         planner=PlannerType(args.planner),
         state_space=StateSpaceType.SE2 if args.se2 else StateSpaceType.R2,
         cost_weight=args.cost_weight,

@@ -1,4 +1,4 @@
-"""End to end in simulation: a door closed in the robot's way (issue 5).
+"""End to end in simulation: a door closed in the robot's way.
 
 sim + driver + map_server + localiser + planner as separate node processes. The map
 server's seed map is the rasterised office with the fire door between open_office and
@@ -108,8 +108,7 @@ class Stack:
                 # The 1 m corridor doors leave the 0.35 m robot ~0.13 m of play each side:
                 # a carrot 1 m ahead (the default, for open space) cuts the doorway's
                 # corner on a diagonal approach; a nearer one tracks the plan.
-                "planner": {"ompl_seed": 1, "laser_pose": LASER,
-                            "controller": {"lookahead_m": 0.5}},
+                "planner": {"ompl_seed": 1, "controller": {"lookahead_m": 0.5}},
             },
         }
         self.config = tmp / "stack.yaml"

@@ -88,7 +88,7 @@ class FakeNavigator:
         """Synchronise on the data: the result must not overtake the pose it depends on."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            seen = None if self.node is None else self.node._pose
+            seen = None if self.node is None else self.node.pose
             if seen is not None and abs(seen[0] - x) < 1e-6 and abs(seen[1] - y) < 1e-6:
                 return
             time.sleep(0.005)
@@ -109,7 +109,7 @@ def _get(q: queue.Queue[Any], pred: Callable[[Any], bool], timeout_s: float = 10
 
 @pytest.fixture
 def cfg() -> PatrolNodeConfig:
-    return PatrolNodeConfig(waypoints=WAYPOINTS, dock_pose=DOCK, step_period_s=0.05)
+    return PatrolNodeConfig(waypoints=WAYPOINTS, step_period_s=0.05)  # the robot's dock: DOCK
 
 
 def _start(stack: StackConfig, cfg: PatrolNodeConfig, nav: FakeNavigator) -> PatrolNode:
@@ -186,6 +186,35 @@ def test_low_battery_goes_home_and_estop_pauses(
         node.close()
 
 
+def test_dock_and_time_zone_come_from_the_robot_and_the_stack(
+    stack: StackConfig, nav: FakeNavigator, tmp_path: Any
+) -> None:
+    import dataclasses
+
+    import yaml
+
+    from nodes.runtime.robot import DEFAULT_ROBOT_PATH
+    from planner.patrol import PatrolSchedule
+
+    doc = yaml.safe_load(DEFAULT_ROBOT_PATH.read_text())
+    doc["dock"].update(pose=[1.0, 9.75, 0.0], undock_distance_m=0.5)
+    robot = tmp_path / "robot.yaml"
+    robot.write_text(yaml.safe_dump(doc))
+    # An offset that makes it about noon in the stack's time zone, and hours around noon.
+    day_s = time.time() % 86400.0
+    offset = round((43200.0 - day_s) / 900.0) * 900.0
+    local = dataclasses.replace(stack, robot=str(robot), utc_offset_s=offset)
+    cfg = PatrolNodeConfig(waypoints=WAYPOINTS, step_period_s=0.05,
+                           schedule=PatrolSchedule(start_hour=11.0, end_hour=13.0))
+    nav.hold.set()
+    node = _start(local, cfg, nav)
+    try:
+        undock = _get(nav.goals, lambda m: True)
+        assert undock.pose.position.x == pytest.approx(1.5)
+    finally:
+        node.close()
+
+
 # ------------------------------------------------ end to end, in simulation (processes)
 
 
@@ -222,7 +251,7 @@ def test_patrol_completes_in_simulation(tmp_path: Any) -> None:
                            "publish_period_s": 1.0},
             "planner": {"ompl_seed": 1},
             "patrol": {"waypoints": [[2.5, 9.75, 0.0], [4.0, 9.75, 0.0]],
-                       "dock_pose": [0.55, 9.75, 0.0], "step_period_s": 0.25},
+                       "step_period_s": 0.25},
         },
     }
     path = tmp_path / "stack.yaml"

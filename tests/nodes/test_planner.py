@@ -1,23 +1,27 @@
-"""The planner node in-process on loopback Zenoh: plans, typed failures, stopping, rate."""
+"""The planner node in-process on loopback Zenoh: plans, typed failures, stopping, rate,
+the robot description's limits, and its config."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 import zenoh
 
 from nodes.planner import PlannerNode, PlannerNodeConfig
 from nodes.runtime import keys, messages
-from nodes.runtime.config import StackConfig
+from nodes.runtime.config import ConfigError, StackConfig, load_stack
+from nodes.runtime.robot import DEFAULT_ROBOT_PATH
 from planner.costmap import CostmapConfig
-from planner.global_planner import GlobalPlanner, GlobalPlannerConfig
-from planner.local import ControllerConfig
+from planner.global_planner import OmplPlanner, OmplPlannerConfig, PlannerType
 from planner.recovery import RecoveryAction, RecoveryConfig
 
 NS = "t"
@@ -40,8 +44,8 @@ def office_like_grid() -> np.ndarray:
 
 def fast_config(**kw: Any) -> PlannerNodeConfig:
     base: dict[str, Any] = {
-        "costmap": CostmapConfig(inscribed_radius_m=0.42, inflation_radius_m=0.8),
-        "global_planner": GlobalPlannerConfig(time_budget_s=0.5, refine_time_s=0.05),
+        "costmap": CostmapConfig(inscribed_margin_m=0.07, inflation_radius_m=0.8),
+        "global_planner": OmplPlannerConfig(time_budget_s=0.5, refine_time_s=0.05),
         "ompl_seed": 3,
         "recovery": RecoveryConfig(wait_s=0.5, rotate_angle_rad=0.5),
         "blocked_timeout_s": 0.5,
@@ -49,6 +53,15 @@ def fast_config(**kw: Any) -> PlannerNodeConfig:
     }
     base.update(kw)
     return PlannerNodeConfig(**base)
+
+
+def with_robot(stack: StackConfig, tmp_path: Path, **limits: float) -> StackConfig:
+    """The stack with the shipped robot description, but these limits."""
+    doc = yaml.safe_load(DEFAULT_ROBOT_PATH.read_text())
+    doc["limits"].update(limits)
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return dataclasses.replace(stack, robot=str(path))
 
 
 class Peer:
@@ -156,8 +169,8 @@ def test_plan_starts_and_ends_at_poses_collision_free_and_control_at_10hz(
         assert plan.header.frame_id == "map"
         assert np.allclose(xy[0], START[:2]) and np.allclose(xy[-1], GOAL[:2])
         cm = node.nav.costmap
-        assert cm is not None and cm.config.inscribed_radius_m == 0.42
-        assert GlobalPlanner(cm).path_valid(xy)
+        assert cm is not None and cm.inscribed_radius_m == pytest.approx(0.42)  # 0.35 + 0.07
+        assert OmplPlanner(costmap=cm).path_valid(xy)
         st = peer.wait(keys.NAV_STATUS, lambda m: m.state == FOLLOWING)
         assert st.goal_id == gid and st.failure == "" and st.recoveries == 0
         peer.drain(keys.CMD_VEL)
@@ -194,7 +207,7 @@ def test_typed_failures_are_reported(stack: StackConfig, peer: Peer, pose: Any, 
 
 def test_timeout_is_reported_after_a_counted_recovery(stack: StackConfig, peer: Peer) -> None:
     cfg = fast_config(
-        global_planner=GlobalPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
+        global_planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
         recovery=RecoveryConfig(sequence=(RecoveryAction.REPLAN_WITH_SCAN,), cycles=1),
     )
     node = start_node(stack, peer, cfg)
@@ -209,14 +222,16 @@ def test_timeout_is_reported_after_a_counted_recovery(stack: StackConfig, peer: 
 
 
 def test_stops_before_obstacle_in_scan_then_recovers_and_cancels(
-    stack: StackConfig, peer: Peer
+    stack: StackConfig, peer: Peer, tmp_path: Path
 ) -> None:
-    node = start_node(stack, peer, fast_config(controller=ControllerConfig(max_accel_mps2=2.0)))
+    fast = with_robot(stack, tmp_path, max_speed_mps=0.3, max_accel_mps2=2.0)
+    node = start_node(fast, peer, fast_config())
     try:
         peer.pose(START)
         peer.scan(None)
         gid = peer.goal(GOAL, 400.0)
-        peer.wait(keys.CMD_VEL, lambda m: m.linear.x > 0.1, poke=lambda: peer.scan(None))
+        going = peer.wait(keys.CMD_VEL, lambda m: m.linear.x > 0.25, poke=lambda: peer.scan(None))
+        assert going.linear.x <= 0.3  # the robot description's limit, not the default 0.6
         # A wall appears 0.45 m ahead: the robot must brake to a stop ...
         stop = peer.wait(keys.CMD_VEL, lambda m: m.linear.x == 0.0,
                          poke=lambda: peer.scan(0.45))
@@ -237,3 +252,25 @@ def test_stops_before_obstacle_in_scan_then_recovers_and_cancels(
             time.sleep(0.02)
     finally:
         node.close()
+
+
+def test_config_names_plugins_and_refuses_what_the_robot_describes(tmp_path: Path) -> None:
+    def load(planner: dict[str, Any]) -> PlannerNodeConfig:
+        path = tmp_path / "stack.yaml"
+        path.write_text(yaml.safe_dump({"nodes": {"planner": planner}}))
+        return load_stack(path).node_config("planner", PlannerNodeConfig)
+
+    cfg = load({"global_planner": {"plugin": "ompl", "planner": "bitstar"},
+                "controller": {"plugin": "dwa", "lookahead_m": 0.5},
+                "costmap": {"inscribed_margin_m": 0.1}})
+    assert cfg.global_planner.planner is PlannerType.BIT_STAR
+    assert cfg.controller.lookahead_m == 0.5 and cfg.costmap.inscribed_margin_m == 0.1
+    assert load({}).global_planner.plugin == "ompl" and load({}).controller.plugin == "dwa"
+    with pytest.raises(ConfigError, match=r"stack.yaml.*global_planner.plugin must be one of"):
+        load({"global_planner": {"plugin": "astar"}})
+    for key, section in [("laser_pose", None), ("max_speed_mps", "controller"),
+                         ("footprint_length_m", "global_planner"),
+                         ("inscribed_radius_m", "costmap")]:
+        doc: dict[str, Any] = {key: 1.0} if section is None else {section: {key: 1.0}}
+        with pytest.raises(ConfigError, match=f"stack.yaml: unknown key '.*{key}'"):
+            load(doc)

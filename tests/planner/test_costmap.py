@@ -39,7 +39,8 @@ def test_int8_and_float_inputs_agree() -> None:
 def test_lethal_inflation_and_decay() -> None:
     p = np.zeros((60, 60))
     p[30, 30] = 0.9
-    cm = build_costmap(p, RES, config=CostmapConfig(inscribed_radius_m=0.35))
+    cm = build_costmap(p, RES, config=CostmapConfig(inscribed_margin_m=0.05), robot_radius_m=0.3)
+    assert cm.inscribed_radius_m == pytest.approx(0.35)
     assert cm.obstacle[30, 30]
     assert cm.cost[30, 30 + 6] == LETHAL  # 0.30 m away: inside the inscribed radius
     just_out = cm.cost[30, 30 + 8]  # 0.40 m
@@ -141,3 +142,20 @@ def test_inflation_never_reduces_cost(p: np.ndarray) -> None:
     )
     assert (cm.cost >= own - 1e-12).all()
     assert ((cm.cost >= 0) & (cm.cost <= LETHAL)).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(radius=st.floats(0.0, 1.5), margin=st.floats(-0.5, 0.5))
+def test_inscribed_radius_is_the_robots_plus_the_margin(radius: float, margin: float) -> None:
+    cfg = CostmapConfig(inscribed_margin_m=margin, inflation_radius_m=1.0)
+    r = radius + margin
+    grid = np.zeros((20, 20))
+    grid[10, 10] = 1.0
+    if 0.0 <= r <= 1.0:
+        cm = build_costmap(grid, 0.1, config=cfg, robot_radius_m=radius)
+        assert cm.inscribed_radius_m == pytest.approx(r)
+        assert mark_scan(cm, np.array([0.5]), np.array([0.0]), (0.5, 0.5, 0.0)).costmap \
+            .inscribed_radius_m == cm.inscribed_radius_m
+    else:
+        with pytest.raises(CostmapError, match="inscribed radius"):
+            build_costmap(grid, 0.1, config=cfg, robot_radius_m=radius)

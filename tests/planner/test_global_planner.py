@@ -9,14 +9,14 @@ import pytest
 
 from planner.costmap import Costmap, CostmapConfig, build_costmap
 from planner.global_planner import (
-    GlobalPlanner,
-    GlobalPlannerConfig,
-    PlanFailure,
+    OmplPlanner,
+    OmplPlannerConfig,
     PlannerType,
-    PlanningError,
     StateSpaceType,
     seed_ompl,
 )
+from planner.robot import RobotModel
+from planner.seams import Plan, PlanFailed, PlanFailure
 
 RES = 0.05
 
@@ -59,6 +59,19 @@ def _seed() -> None:
     seed_ompl(1234)
 
 
+def _plan(gp: OmplPlanner, start, goal) -> Plan:
+    plan = gp.plan(start, goal, 0.0)
+    assert isinstance(plan, Plan), plan
+    return plan
+
+
+def _failure(gp: OmplPlanner, start, goal) -> PlanFailure:
+    result = gp.plan(start, goal, 0.0)
+    assert isinstance(result, PlanFailed), result
+    assert str(result).startswith(result.failure.value)
+    return result.failure
+
+
 @pytest.mark.parametrize(
     ("planner", "space"),
     [
@@ -72,10 +85,10 @@ def _seed() -> None:
 )
 def test_path_endpoints_and_collision_free(planner: PlannerType, space: StateSpaceType) -> None:
     cm = _door_map(0.0)
-    cfg = GlobalPlannerConfig(planner=planner, state_space=space, refine_time_s=0.1)
-    gp = GlobalPlanner(cm, cfg)
+    cfg = OmplPlannerConfig(planner=planner, state_space=space, refine_time_s=0.1)
+    gp = OmplPlanner(cfg, costmap=cm)
     start, goal = (1.0, 1.0, 0.3), (7.0, 5.0, -1.0)
-    plan = gp.plan(start, goal)
+    plan = _plan(gp, start, goal)
     assert plan.waypoints[0] == start
     assert plan.waypoints[-1] == goal
     assert _dense_free(cm, plan.waypoints)
@@ -91,9 +104,9 @@ def test_likely_closed_door_avoided_when_detour_is_cheap() -> None:
     # RRT*/BIT* converge too slowly with Python callbacks to be tested on this reliably.
     planner = PlannerType.RRT_CONNECT
     start, goal = (1.0, 2.3, 0.0), (9.0, 2.3, 0.0)
-    cfg = GlobalPlannerConfig(planner=planner, cost_weight=4.0, refine_time_s=0.4)
-    open_door = GlobalPlanner(_door_map(0.0), cfg).plan(start, goal)
-    likely_closed = GlobalPlanner(_door_map(0.6), cfg).plan(start, goal)
+    cfg = OmplPlannerConfig(planner=planner, cost_weight=4.0, refine_time_s=0.4)
+    open_door = _plan(OmplPlanner(cfg, costmap=_door_map(0.0)), start, goal)
+    likely_closed = _plan(OmplPlanner(cfg, costmap=_door_map(0.6)), start, goal)
     # The cost model, not luck: the detour is cheaper than the door under the objective.
 
     def through_door(plan_waypoints: list[tuple[float, float, float]]) -> bool:
@@ -107,27 +120,20 @@ def test_likely_closed_door_avoided_when_detour_is_cheap() -> None:
 
 
 def test_start_and_goal_occupied() -> None:
-    gp = GlobalPlanner(_door_map(0.0))
-    with pytest.raises(PlanningError) as e:
-        gp.plan((5.0, 0.5, 0.0), (7.0, 2.0, 0.0))  # inside the wall's inflation
-    assert e.value.failure is PlanFailure.START_OCCUPIED
-    with pytest.raises(PlanningError) as e:
-        gp.plan((2.0, 2.0, 0.0), (0.01, 0.01, 0.0))
-    assert e.value.failure is PlanFailure.GOAL_OCCUPIED
+    gp = OmplPlanner(costmap=_door_map(0.0))
+    # Inside the wall's inflation.
+    assert _failure(gp, (5.0, 0.5, 0.0), (7.0, 2.0, 0.0)) is PlanFailure.START_OCCUPIED
+    assert _failure(gp, (2.0, 2.0, 0.0), (0.01, 0.01, 0.0)) is PlanFailure.GOAL_OCCUPIED
     for bad in [(math.nan, 1.0, 0.0), (100.0, 1.0, 0.0), (1.0, 1.0, math.inf)]:
-        with pytest.raises(PlanningError) as e:
-            gp.plan(bad, (6.0, 2.0, 0.0))
-        assert e.value.failure is PlanFailure.START_OCCUPIED
+        assert _failure(gp, bad, (6.0, 2.0, 0.0)) is PlanFailure.START_OCCUPIED
 
 
 def test_no_path_between_separate_rooms() -> None:
     cm = _door_map(1.0)
     p = np.array(cm.probability)
     p[:, int(5.0 / RES) - 1 : int(5.0 / RES) + 1] = 1.0  # close the gap too
-    gp = GlobalPlanner(build_costmap(p, RES))
-    with pytest.raises(PlanningError) as e:
-        gp.plan((2.0, 2.0, 0.0), (8.0, 2.0, 0.0))
-    assert e.value.failure is PlanFailure.NO_PATH
+    gp = OmplPlanner(costmap=build_costmap(p, RES))
+    assert _failure(gp, (2.0, 2.0, 0.0), (8.0, 2.0, 0.0)) is PlanFailure.NO_PATH
 
 
 def test_timeout_with_a_tiny_budget() -> None:
@@ -140,10 +146,8 @@ def test_timeout_with_a_tiny_budget() -> None:
         else:
             p[int(1.0 / RES) :, col - 1 : col + 1] = 1.0
     cm = build_costmap(p, RES)
-    gp = GlobalPlanner(cm, GlobalPlannerConfig(time_budget_s=2e-5))
-    with pytest.raises(PlanningError) as e:
-        gp.plan((0.75, 0.75, 0.0), (11.4, 0.75, 0.0))
-    assert e.value.failure is PlanFailure.TIMEOUT
+    gp = OmplPlanner(OmplPlannerConfig(time_budget_s=2e-5), costmap=cm)
+    assert _failure(gp, (0.75, 0.75, 0.0), (11.4, 0.75, 0.0)) is PlanFailure.TIMEOUT
 
 
 def test_se2_footprint_is_orientation_dependent() -> None:
@@ -151,9 +155,29 @@ def test_se2_footprint_is_orientation_dependent() -> None:
     p = np.zeros((60, 60))
     p[:, :15] = 1.0
     p[:, 28:] = 1.0
-    cfg = GlobalPlannerConfig(state_space=StateSpaceType.SE2)
-    cm = build_costmap(p, RES, config=CostmapConfig(inscribed_radius_m=0.0, inflation_radius_m=0.5))
-    gp = GlobalPlanner(cm, cfg)
+    cfg = OmplPlannerConfig(state_space=StateSpaceType.SE2)
+    cm = build_costmap(p, RES, config=CostmapConfig(inflation_radius_m=0.5), robot_radius_m=0.0)
+    gp = OmplPlanner(cfg, RobotModel(length_m=0.7, width_m=0.6), costmap=cm)
     x = 21.5 * RES
     assert gp.is_valid((x, 1.5, math.pi / 2))
     assert not gp.is_valid((x, 1.5, 0.0))
+    # The footprint is the robot's: a narrower one fits crosswise too.
+    narrow = OmplPlanner(cfg, RobotModel(length_m=0.6, width_m=0.3), costmap=cm)
+    assert narrow.is_valid((x, 1.5, 0.0))
+
+
+def test_plans_on_the_costmap_it_was_last_given() -> None:
+    open_map = _door_map(0.0)
+    p = np.array(_door_map(1.0).probability)
+    p[:, int(5.0 / RES) - 1 : int(5.0 / RES) + 1] = 1.0
+    sealed, other = build_costmap(p, RES), _door_map(0.6)
+    start, goal = (2.0, 2.0, 0.0), (8.0, 2.0, 0.0)
+    gp = OmplPlanner()
+    with pytest.raises(RuntimeError):
+        gp.plan(start, goal, 0.0)
+    # Back and forth between two maps (kept), then via a third (rebuilt).
+    for cm, ok in [(open_map, True), (sealed, False), (open_map, True), (other, True),
+                   (sealed, False), (open_map, True)]:
+        gp.set_costmap(cm)
+        assert gp.costmap is cm
+        assert isinstance(gp.plan(start, goal, 0.0), Plan) is ok

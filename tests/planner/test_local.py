@@ -1,13 +1,17 @@
-"""DWA controller: limits, stopping for a scan obstacle, bad input, timing; checkers."""
+"""DWA controller: the robot's limits, stopping for a scan obstacle, bad input, turning
+towards the path; checkers. Its step time is a figure of ``fremen-nav bench planner``."""
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from planner.local import ControllerConfig, DwaController, GoalChecker, ProgressMonitor, Scan
+from planner.local import DwaConfig, DwaController, GoalChecker, ProgressMonitor
+from planner.robot import RobotModel
+from planner.seams import Scan
 
 ANGLES = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
 PLAN = np.array([[x, 0.0, 0.0] for x in np.linspace(0.0, 10.0, 201)])
@@ -51,23 +55,35 @@ def test_stops_before_obstacle_that_appears_in_scan() -> None:
     wall_x = x_at_40 + 1.2
     pose, hist = _drive(ctrl, wall_at_step=40, wall_x=wall_x)
     gap = wall_x - pose[0]
-    assert gap >= cfg.robot_radius_m  # never touches it
+    assert gap >= ctrl.robot.radius_m  # never touches it
     assert abs(hist[-1][2].v_mps) < 1e-9  # stopped
     assert any(h[2].blocked for h in hist[40:])
 
 
-def test_limits_respected() -> None:
-    ctrl = DwaController()
+@settings(max_examples=15, deadline=None)
+@given(
+    speed=st.floats(0.2, 1.2),
+    yaw_rate=st.floats(0.3, 2.0),
+    accel=st.floats(0.2, 2.0),
+    decel=st.floats(0.2, 2.0),
+    yaw_accel=st.floats(0.3, 3.0),
+)
+def test_the_robots_limits_are_respected(
+    speed: float, yaw_rate: float, accel: float, decel: float, yaw_accel: float
+) -> None:
+    robot = RobotModel(max_speed_mps=speed, max_yaw_rate_radps=yaw_rate, max_accel_mps2=accel,
+                       max_decel_mps2=decel, max_yaw_accel_radps2=yaw_accel)
+    ctrl = DwaController(DwaConfig(), robot)
     cfg = ctrl.config
-    _, hist = _drive(ctrl, wall_at_step=10**9, wall_x=0.0, steps=60)
+    _, hist = _drive(ctrl, wall_at_step=30, wall_x=4.0, steps=60)
     dt = cfg.control_period_s
     for v0, w0, out in hist:
-        assert cfg.min_speed_mps - 1e-9 <= out.v_mps <= cfg.max_speed_mps + 1e-9
-        assert abs(out.w_radps) <= cfg.max_yaw_rate_radps + 1e-9
-        assert out.v_mps - v0 <= cfg.max_accel_mps2 * dt + 1e-9
-        assert v0 - out.v_mps <= cfg.max_decel_mps2 * dt + 1e-9
-        assert abs(out.w_radps - w0) <= cfg.max_yaw_accel_radps2 * dt + 1e-9
-    assert max(out.v_mps for _, _, out in hist) > 0.5  # it does get going
+        assert cfg.min_speed_mps - 1e-9 <= out.v_mps <= speed + 1e-9
+        assert abs(out.w_radps) <= yaw_rate + 1e-9
+        assert out.v_mps - v0 <= accel * dt + 1e-9
+        assert v0 - out.v_mps <= decel * dt + 1e-9
+        assert abs(out.w_radps - w0) <= yaw_accel * dt + 1e-9
+    assert max(out.v_mps for _, _, out in hist) > min(0.5, 0.8 * speed)  # it does get going
 
 
 def test_bad_scan_and_pose_do_not_crash() -> None:
@@ -94,20 +110,6 @@ def test_turns_on_goal_and_reports_reached() -> None:
     assert out.goal_reached
 
 
-def test_step_time_with_1081_beams() -> None:
-    ctrl = DwaController(ControllerConfig())
-    scan = _wall_scan([0.0, 0.0, 0.0], 2.5)
-    for _ in range(5):
-        ctrl.compute((0.0, 0.0, 0.0), (0.3, 0.0), PLAN, scan)
-    times = []
-    for _ in range(50):
-        t0 = time.perf_counter()
-        ctrl.compute((0.0, 0.0, 0.0), (0.3, 0.0), PLAN, scan)
-        times.append(time.perf_counter() - t0)
-    # Target 5 ms; the test leaves headroom for loaded CI machines.
-    assert float(np.median(times)) < 0.02
-
-
 def test_goal_checker_and_progress_monitor() -> None:
     gc = GoalChecker(0.2, 0.1)
     assert gc.reached((1.0, 1.0, 0.05), (1.1, 1.1, 0.0))
@@ -125,7 +127,7 @@ def test_goal_checker_and_progress_monitor() -> None:
 def test_inside_the_safety_margin_it_can_still_turn_towards_the_plan() -> None:
     # A wall 0.37 m to the left: inside robot radius (0.35) + margin (0.05), outside the
     # radius. The plan turns away to the right; the controller must not freeze.
-    ctrl = DwaController(ControllerConfig())
+    ctrl = DwaController(DwaConfig())
     wall_y = 0.37
     a = ANGLES
     sin = np.sin(a)
@@ -136,3 +138,19 @@ def test_inside_the_safety_margin_it_can_still_turn_towards_the_plan() -> None:
     out = ctrl.compute((0.0, 0.0, 0.0), (0.0, 0.0), plan, scan)
     assert out.admissible > 0
     assert out.w_radps < 0.0  # turning right, away from the wall, towards the plan
+
+
+def test_blocked_facing_away_from_the_path_turns_towards_it_on_the_spot() -> None:
+    ctrl = DwaController()
+    # Hemmed in just outside radius + margin: no way forward it could brake from.
+    wall = Scan(np.full(ANGLES.shape, 0.41), ANGLES, range_max_m=29.0)
+    behind = np.array([[x, 0.0, math.pi] for x in np.linspace(0.0, -5.0, 101)])
+    out = ctrl.compute((0.0, 0.0, 0.0), (0.0, 0.0), behind, wall)
+    assert out.turning_in_place and not out.blocked and out.v_mps == 0.0
+    dw = ctrl.robot.max_yaw_accel_radps2 * ctrl.control_period_s
+    assert 0.0 < abs(out.w_radps) <= dw + 1e-9
+    # Facing the path, or still moving: blocked for real.
+    ahead = ctrl.compute((0.0, 0.0, 0.0), (0.0, 0.0), PLAN, wall)
+    assert ahead.blocked and not ahead.turning_in_place
+    moving = ctrl.compute((0.0, 0.0, 0.0), (0.2, 0.0), behind, wall)
+    assert not moving.turning_in_place

@@ -7,11 +7,14 @@ import math
 import numpy as np
 import pytest
 
+from planner import plugins
 from planner.costmap import CostmapConfig, build_costmap, raycast
-from planner.global_planner import GlobalPlanner, GlobalPlannerConfig, seed_ompl
-from planner.local import Scan
+from planner.global_planner import OmplPlanner, OmplPlannerConfig, seed_ompl
+from planner.local import DwaController
 from planner.navigator import NavFailure, Navigator, NavigatorConfig, NavInput, NavState
 from planner.recovery import RecoveryAction, RecoveryConfig
+from planner.robot import RobotModel
+from planner.seams import Plan, PlanFailed, PlanFailure, Scan
 
 RES = 0.1
 ANGLES = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 361)
@@ -33,29 +36,32 @@ def _grid(door: bool = False, split: bool = False) -> np.ndarray:
     return g
 
 
-CM_CFG = CostmapConfig(inscribed_radius_m=0.45, circumscribed_radius_m=0.5, inflation_radius_m=0.8)
+CM_CFG = CostmapConfig(inscribed_margin_m=0.10, inflation_radius_m=0.8)  # lethal within 0.45 m
 
 
 def _costmap(**kw: bool):
     return build_costmap(_grid(**kw), RES, (0.0, 0.0, 0.0), CM_CFG)
 
 
-def _config(**kw: object) -> NavigatorConfig:
+def _nav(planner: OmplPlannerConfig | None = None, **kw: object) -> Navigator:
+    """A navigator of the default plugins (OMPL, DWA) with quick settings."""
     base: dict[str, object] = {
-        "planner": GlobalPlannerConfig(time_budget_s=0.5, refine_time_s=0.1),
         "recovery": RecoveryConfig(wait_s=0.5, rotate_angle_rad=1.0),
         "progress_time_allowance_s": 4.0,
         "blocked_timeout_s": 1.0,
     }
     base.update(kw)
-    return NavigatorConfig(**base)  # type: ignore[arg-type]
+    return plugins.make_navigator(
+        NavigatorConfig(**base),  # type: ignore[arg-type]
+        planner or OmplPlannerConfig(time_budget_s=0.5, refine_time_s=0.1),
+    )
 
 
 def _drive(nav: Navigator, world, pose, steps: int, t0: float = 0.0):
     """A kinematic unicycle following the commands; scans ray-cast in ``world``."""
     x, y, yaw = pose
     v = w = 0.0
-    dt = nav.config.controller.control_period_s
+    dt = nav.controller.control_period_s
     log = []
     for k in range(steps):
         t = t0 + k * dt
@@ -80,14 +86,14 @@ def _seed() -> None:
 
 def test_plan_starts_and_ends_at_poses_and_is_collision_free() -> None:
     cm = _costmap()
-    nav = Navigator(_config())
+    nav = _nav()
     nav.set_costmap(cm)
     nav.set_goal("g1", GOAL, 0.0)
     out = nav.step(NavInput(0.0, START))
     assert out.state is NavState.FOLLOWING and out.plan is not None and out.changed
     wps = out.plan.waypoints
     assert wps[0] == START and wps[-1] == GOAL
-    assert GlobalPlanner(cm).path_valid(np.array(wps))
+    assert OmplPlanner(costmap=cm).path_valid(np.array(wps))
     assert cm.is_free(*np.array(wps)[:, :2].T).all()
     # The short northern passage, not the long way round.
     assert min(p[1] for p in wps) > 4.0
@@ -102,7 +108,7 @@ def test_plan_starts_and_ends_at_poses_and_is_collision_free() -> None:
     ],
 )
 def test_typed_failures_on_the_map_fail_at_once(start, goal, split, failure) -> None:
-    nav = Navigator(_config())
+    nav = _nav()
     nav.set_costmap(_costmap(split=split))
     nav.set_goal("g", goal, 0.0)
     out = nav.step(NavInput(0.0, start))
@@ -111,11 +117,10 @@ def test_typed_failures_on_the_map_fail_at_once(start, goal, split, failure) -> 
 
 
 def test_timeout_goes_through_recovery_then_fails_typed() -> None:
-    cfg = _config(
-        planner=GlobalPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
+    nav = _nav(
+        planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
         recovery=RecoveryConfig(sequence=(RecoveryAction.REPLAN_WITH_SCAN,), cycles=1),
     )
-    nav = Navigator(cfg)
     nav.set_costmap(_costmap())
     nav.set_goal("g", (11.0, 0.75, 0.0), 0.0)
     out = nav.step(NavInput(0.0, START))
@@ -124,7 +129,7 @@ def test_timeout_goes_through_recovery_then_fails_typed() -> None:
 
 
 def test_waits_for_map_and_pose_and_cancels() -> None:
-    nav = Navigator(_config())
+    nav = _nav()
     nav.set_goal("g", GOAL, 0.0)
     assert nav.step(NavInput(0.0, START)).message == "waiting for a map"
     nav.set_costmap(_costmap())
@@ -136,7 +141,7 @@ def test_waits_for_map_and_pose_and_cancels() -> None:
 
 
 def test_closed_door_in_scan_stops_robot_counts_recovery_and_reroutes() -> None:
-    nav = Navigator(_config())
+    nav = _nav()
     nav.set_costmap(_costmap())  # the map believes the north passage is open
     world = _costmap(door=True)  # ... but the door at x = 6 is closed
     nav.set_goal("door", GOAL, 0.0)
@@ -147,7 +152,7 @@ def test_closed_door_in_scan_stops_robot_counts_recovery_and_reroutes() -> None:
     assert nav.recovery.counts.get(RecoveryAction.REPLAN_WITH_SCAN, 0) >= 1
     # The robot never came within its radius of the door (x = 6.0..6.1, y > 4.5).
     near = [math.hypot(max(6.0 - x, 0.0, x - 6.1), max(4.5 - y, 0.0)) for x, y, _, _ in log]
-    assert min(near) >= nav.config.controller.robot_radius_m
+    assert min(near) >= RobotModel().radius_m
     # Stopped before the door, then the new route went round the south.
     assert any(o.v_mps == 0.0 and o.state is NavState.FOLLOWING for *_, o in log)
     assert min(y for _, y, _, _ in log) < 1.5
@@ -155,8 +160,7 @@ def test_closed_door_in_scan_stops_robot_counts_recovery_and_reroutes() -> None:
 
 
 def test_gives_up_as_stuck_when_nothing_helps() -> None:
-    nav = Navigator(_config(recovery=RecoveryConfig(
-        sequence=(RecoveryAction.WAIT,), cycles=1, wait_s=0.3)))
+    nav = _nav(recovery=RecoveryConfig(sequence=(RecoveryAction.WAIT,), cycles=1, wait_s=0.3))
     nav.set_costmap(_costmap())
     nav.set_goal("g", GOAL, 0.0)
     # The robot never moves (its wheels slip): no progress for 4 s, one wait, give up.
@@ -171,7 +175,7 @@ def test_gives_up_as_stuck_when_nothing_helps() -> None:
 
 
 def test_new_map_while_following_replans_without_counting() -> None:
-    nav = Navigator(_config())
+    nav = _nav()
     nav.set_costmap(_costmap())
     nav.set_goal("g", GOAL, 0.0)
     first = nav.step(NavInput(0.0, START)).plan
@@ -179,3 +183,50 @@ def test_new_map_while_following_replans_without_counting() -> None:
     out = nav.step(NavInput(0.1, START))
     assert out.plan is not None and out.plan is not first and out.recoveries == 0
     assert min(p[1] for p in out.plan.waypoints) < 1.5
+
+
+class StraightLine:
+    """A GlobalPlanner plugin that draws a straight line (or fails as told)."""
+
+    def __init__(self, failure: PlanFailed | None = None) -> None:
+        self.failure = failure
+        self.costmaps: list[object] = []
+        self.times: list[float] = []
+
+    def set_costmap(self, costmap: object) -> None:
+        self.costmaps.append(costmap)
+
+    def plan(self, start, goal, now_s: float) -> Plan | PlanFailed:
+        self.times.append(now_s)
+        if self.failure is not None:
+            return self.failure
+        n = 50
+        wps = [(start[0] + (goal[0] - start[0]) * k / n, start[1] + (goal[1] - start[1]) * k / n,
+                0.0) for k in range(n + 1)]
+        d = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        return Plan(wps, d, d, 0.0, 0.0, "line")
+
+
+def test_any_plugin_that_satisfies_the_seams_drives_the_navigator() -> None:
+    free = build_costmap(np.zeros((40, 80), dtype=np.int8), RES)  # 8 m x 4 m, empty
+    line = StraightLine()
+    nav = Navigator(NavigatorConfig(), planner=line, controller=DwaController(),
+                    recoveries=plugins.recoveries(RecoveryConfig(), RobotModel()))
+    nav.set_costmap(free)
+    nav.set_goal("g", (6.0, 2.0, 0.0), 10.0)
+    log = _drive(nav, free, (1.0, 2.0, 0.0), steps=300, t0=10.0)
+    assert log[-1][3].state is NavState.SUCCEEDED
+    assert line.costmaps[0] is free and line.times[0] == 10.0
+    failing = Navigator(NavigatorConfig(), planner=StraightLine(PlanFailed(PlanFailure.NO_PATH, "x")),
+                        controller=DwaController(),
+                        recoveries=plugins.recoveries(RecoveryConfig(), RobotModel()))
+    failing.set_costmap(free)
+    failing.set_goal("g", (6.0, 2.0, 0.0), 0.0)
+    out = failing.step(NavInput(0.0, (1.0, 2.0, 0.0)))
+    assert out.state is NavState.FAILED and out.failure == "no_path" and out.message == "no_path: x"
+
+
+def test_a_recovery_in_the_sequence_needs_a_behaviour() -> None:
+    with pytest.raises(ValueError, match="rotate"):
+        Navigator(NavigatorConfig(), planner=StraightLine(), controller=DwaController(),
+                  recoveries={})

@@ -13,7 +13,7 @@ from planner.patrol import (
     PatrolPhase,
     PatrolSchedule,
 )
-from planner.recovery import RecoveryAction, RecoveryBehaviour, RecoveryConfig, RecoveryManager
+from planner.recovery import BackUp, RecoveryAction, RecoveryConfig, RecoveryManager, Rotate, Wait
 
 A = RecoveryAction
 
@@ -40,21 +40,24 @@ def test_progress_restarts_sequence_within_cycle_limit() -> None:
 
 def test_behaviours() -> None:
     cfg = RecoveryConfig(rotate_angle_rad=math.pi, backup_distance_m=0.2, wait_s=2.0)
-    rot = RecoveryBehaviour(A.ROTATE, (0.0, 0.0, 3.0), 0.0, cfg)
+    rot = Rotate(cfg)
+    rot.start((0.0, 0.0, 3.0), 0.0)
     yaw, t, step = 3.0, 0.0, rot.step((0.0, 0.0, 3.0), 0.0)
     while not step.done:
         yaw = math.remainder(yaw + step.w_radps * 0.1, 2 * math.pi)  # wraps through ±pi
         t += 0.1
         step = rot.step((0.0, 0.0, yaw), t)
     assert step.succeeded and 4.0 < t < 6.0
-    back = RecoveryBehaviour(A.BACK_UP, (1.0, 1.0, 0.0), 0.0, cfg)
+    back = BackUp(cfg)
+    back.start((1.0, 1.0, 0.0), 0.0)
     s = back.step((1.0, 1.0, 0.0), 0.0)
     assert s.v_mps < 0 and not s.done
     assert back.step((0.79, 1.0, 0.0), 3.0).succeeded
-    stuck = RecoveryBehaviour(A.BACK_UP, (1.0, 1.0, 0.0), 0.0, cfg)
-    s = stuck.step((math.nan, 1.0, 0.0), 100.0)
+    back.start((1.0, 1.0, 0.0), 0.0)  # a behaviour is started afresh each time
+    s = back.step((math.nan, 1.0, 0.0), 100.0)
     assert s.done and not s.succeeded
-    wait = RecoveryBehaviour(A.WAIT, (0.0, 0.0, 0.0), 10.0, cfg)
+    wait = Wait(cfg)
+    wait.start((0.0, 0.0, 0.0), 10.0)
     assert not wait.step((0.0, 0.0, 0.0), 11.0).done
     assert wait.step((0.0, 0.0, 0.0), 12.0).succeeded
 
@@ -83,6 +86,9 @@ def test_schedule() -> None:
     assert s.is_due(MONDAY_6 + 2 * 3600 + 600, MONDAY_6 + 2 * 3600)
     assert not s.is_due(MONDAY_6 + 5 * 86400 + 3 * 3600, None)  # Saturday
     assert not s.is_due(math.nan, None)
+    # Local time is the stack's time zone: 06:00 UTC is 08:00 two hours east.
+    assert s.is_due(MONDAY_6, None, utc_offset_s=7200.0)
+    assert not s.is_due(MONDAY_6 + 11 * 3600, None, utc_offset_s=7200.0)
 
 
 def test_full_patrol_with_a_skipped_waypoint() -> None:

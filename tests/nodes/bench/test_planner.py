@@ -9,7 +9,7 @@ import numpy as np
 from nodes.bench.planner_cases import run_planner_bench
 from planner import gridsearch
 from planner.costmap import build_costmap, raycast
-from planner.global_planner import GlobalPlannerConfig, seed_ompl
+from planner.global_planner import OmplPlannerConfig, seed_ompl
 
 
 def _map() -> np.ndarray:
@@ -47,7 +47,7 @@ def test_run_planner_bench_shape() -> None:
         [("toy", cm)],
         np.random.default_rng(0),
         pairs_per_map=3,
-        planner_config=GlobalPlannerConfig(refine_time_s=0.05),
+        planner_config=OmplPlannerConfig(refine_time_s=0.05),
         controller_steps=10,
     )
     by = {m["name"]: m for m in res}

@@ -1,0 +1,226 @@
+"""The navigator on the wire: what the planner node does with each map and each tick.
+
+:class:`PlannerConfig` is the planner node's configuration; :func:`build` makes from it
+two pure pieces, so that the node only decodes, calls them and publishes:
+
+* :class:`MapIntake` turns each new map into a costmap and a global planner already set
+  to it (work for the node's map thread, away from control). A map with the same cells
+  and geometry as the last one built is skipped: the map server republishes its
+  prediction.
+* :class:`NavLink` runs one :class:`~planner.navigator.Navigator` step per control
+  period from the latest inputs and what arrived since the last step, and says what to
+  send: ``cmd_vel`` while a goal is active and ``zero_commands`` zero commands when it
+  ends; each new plan; ``nav/status`` on every change (state, failure, recovery count,
+  new plan, a new goal, a cancel) and every ``status_period_s``. The velocity the
+  controller starts from is the odometry's when it is at most ``odom_max_age_s`` old,
+  else the last command sent.
+
+Times are seconds of the node's clock; poses ``(x_m, y_m, yaw_rad)`` in the map frame.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from planner import plugins
+from planner.costmap import Costmap, CostmapConfig, build_costmap, inscribed_radius
+from planner.navigator import TERMINAL, Navigator, NavigatorConfig, NavInput, NavState, NavStep
+from planner.recovery import RecoveryConfig
+from planner.robot import RobotModel
+from planner.seams import GlobalPlanner, Scan
+
+__all__ = [
+    "MapIntake",
+    "NavEvents",
+    "NavLink",
+    "NavLinkConfig",
+    "NavLinkOutput",
+    "PlannerConfig",
+    "Prepared",
+    "build",
+]
+
+Pose2D = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The planner node's settings (``nodes.planner`` in a stack config). The footprint
+    and the limits are the robot's (:class:`~planner.robot.RobotModel`).
+
+    Attributes:
+        costmap: :class:`~planner.costmap.CostmapConfig`; the lethal zone is the robot's
+            radius plus ``inscribed_margin_m``, 0.05 m by default: what the controller
+            treats as contact plus grid error, so plans don't hug corners it won't drive.
+        global_planner: the global planner plugin and its parameters, e.g.
+            ``{plugin: ompl, planner: rrtconnect, time_budget_s: 1.0}``
+            (:mod:`planner.plugins`; ``plugin`` defaults to ``ompl``).
+        controller: the controller plugin and its parameters, e.g.
+            ``{plugin: dwa, lookahead_m: 0.5}`` (``plugin`` defaults to ``dwa``).
+        recovery: the recovery sequence and the behaviours' parameters, e.g.
+            ``{sequence: [replan_with_scan, rotate, back_up, wait], cycles: 2}``.
+        ompl_seed: OMPL's process-wide seed, for repeatable runs.
+        progress_required_movement_m, progress_time_allowance_s: stuck when the robot
+            has not moved this far (m) for this long (s).
+        blocked_timeout_s: stuck when the controller finds no admissible trajectory
+            this long (s).
+        status_period_s: republish ``nav/status`` this often (s of the node's clock).
+        odom_max_age_s: an odometry velocity older than this (s) is not used; the last
+            command is used instead.
+    """
+
+    costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.05))
+    global_planner: plugins.GlobalPlannerConfig = field(
+        default_factory=plugins.GlobalPlannerConfig)
+    ompl_seed: int | None = None
+    controller: plugins.ControllerConfig = field(
+        default_factory=lambda: plugins.ControllerConfig(safety_margin_m=0.03))
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    progress_required_movement_m: float = 0.3
+    progress_time_allowance_s: float = 10.0
+    blocked_timeout_s: float = 2.0
+    status_period_s: float = 0.5
+    odom_max_age_s: float = 0.5
+
+
+def build(config: PlannerConfig, robot: RobotModel) -> tuple[NavLink, MapIntake]:
+    """The link (with a navigator of the configured plugins) and the map intake.
+    Raises ValueError on a configuration the robot cannot have (an inscribed radius
+    beyond the inflation radius)."""
+    inscribed_radius(config.costmap, robot.radius_m)
+    nav = plugins.make_navigator(
+        NavigatorConfig(config.recovery, config.progress_required_movement_m,
+                        config.progress_time_allowance_s, config.blocked_timeout_s),
+        config.global_planner, config.controller, robot)
+    link = NavLink(nav, NavLinkConfig(config.status_period_s, config.odom_max_age_s))
+    return link, MapIntake(config.costmap, robot,
+                           lambda: plugins.global_planner(config.global_planner, robot))
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A costmap and a global planner already set to it."""
+
+    costmap: Costmap
+    planner: GlobalPlanner
+
+
+class MapIntake:
+    """See the module docstring. ``make_planner`` makes a fresh global planner."""
+
+    def __init__(
+        self,
+        config: CostmapConfig,
+        robot: RobotModel,
+        make_planner: Callable[[], GlobalPlanner],
+    ) -> None:
+        self.config = config
+        self.robot = robot
+        self._make_planner = make_planner
+        self._digest = b""
+
+    def prepare(
+        self, cells: npt.NDArray[np.int8], resolution_m: float, origin: Pose2D
+    ) -> Prepared | None:
+        """The costmap and planner for an OccupancyGrid's cells (0..100, -1 unknown), or
+        None for the map already built. Raises :class:`~planner.costmap.CostmapError`
+        on a map that cannot be one."""
+        digest = hashlib.sha1(cells.tobytes() + repr((resolution_m, origin)).encode()).digest()
+        if digest == self._digest:
+            return None
+        cm = build_costmap(cells, resolution_m, origin, self.config, self.robot.radius_m)
+        planner = self._make_planner()
+        planner.set_costmap(cm)
+        self._digest = digest
+        return Prepared(cm, planner)
+
+
+@dataclass(frozen=True)
+class NavLinkConfig:
+    """Attributes:
+    status_period_s: republish ``nav/status`` this often (s).
+    odom_max_age_s: an odometry velocity older than this is not used (s).
+    zero_commands: zero ``cmd_vel`` sent when a goal ends.
+    """
+
+    status_period_s: float = 0.5
+    odom_max_age_s: float = 0.5
+    zero_commands: int = 3
+
+
+@dataclass(frozen=True)
+class NavEvents:
+    """What arrived since the last step: the newest goal (id and pose) or a cancel, and
+    a new map's costmap and planner."""
+
+    goal: tuple[str, Pose2D] | None = None
+    cancel: bool = False
+    map: Prepared | None = None
+
+
+@dataclass(frozen=True)
+class NavLinkOutput:
+    step: NavStep
+    cmd: tuple[float, float] | None  # send this (v_mps, w_radps) on cmd_vel
+    publish_status: bool
+    finished: bool  # the goal has just succeeded or failed
+
+
+class NavLink:
+    """See the module docstring. Call :meth:`step` from one thread."""
+
+    def __init__(self, navigator: Navigator, config: NavLinkConfig | None = None) -> None:
+        self.nav = navigator
+        self.config = config or NavLinkConfig()
+        self._last_cmd = (0.0, 0.0)
+        self._zeros_left = 0
+        self._last_status = -math.inf
+
+    def velocity(self, now_s: float, odom: tuple[float, float, float] | None) -> tuple[float, float]:
+        """The measured ``(v_mps, w_radps)`` from ``odom`` = (v, w, stamp_s) if fresh,
+        else the last command."""
+        if odom is not None and abs(now_s - odom[2]) <= self.config.odom_max_age_s:
+            return odom[0], odom[1]
+        return self._last_cmd
+
+    def step(
+        self,
+        now_s: float,
+        pose: Pose2D | None,
+        scan: Scan | None,
+        odom: tuple[float, float, float] | None,
+        events: NavEvents,
+    ) -> NavLinkOutput:
+        nav = self.nav
+        if events.map is not None:
+            nav.set_costmap(events.map.costmap, events.map.planner)
+        if events.cancel:
+            nav.cancel()
+        if events.goal is not None:
+            nav.set_goal(events.goal[0], events.goal[1], now_s)
+        step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan))
+        cmd: tuple[float, float] | None = None
+        if step.state not in TERMINAL:
+            cmd = (step.v_mps, step.w_radps)
+            self._zeros_left = self.config.zero_commands
+        elif self._zeros_left > 0:
+            self._zeros_left -= 1
+            cmd = (0.0, 0.0)
+        if cmd is not None:
+            self._last_cmd = cmd
+        publish = (
+            step.changed
+            or events.cancel
+            or events.goal is not None
+            or now_s - self._last_status >= self.config.status_period_s
+        )
+        if publish:
+            self._last_status = now_s
+        finished = publish and step.changed and step.state in (NavState.SUCCEEDED, NavState.FAILED)
+        return NavLinkOutput(step, cmd, publish, finished)

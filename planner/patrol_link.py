@@ -1,0 +1,170 @@
+"""The patrol executive on the wire: goal stamps and ids, nav/status, patrol/state.
+
+:class:`PatrolLink` wraps :class:`~planner.patrol.PatrolExecutive` with the bookkeeping
+between it and the messages, as one event-in, outputs-out step:
+
+* **Goals.** Every goal sent, a cancel too, gets its own header stamp: the node's time
+  in integer nanoseconds, bumped by one if need be. ``NavStatus.goal_id`` names a goal
+  by that stamp, ``"<sec>.<nanosec>"`` with nine digits (:func:`goal_id`); status for
+  any goal other than the current one is ignored.
+* **NavStatus → NavResult.** SUCCEEDED and FAILED end a goal, any other state leaves it
+  active. A goal that fails for a reason of planning (:data:`PLANNING_FAILURES`; not
+  ``stuck``) counts as one planning failure of the patrol.
+* **PatrolState.** The phase as ``PatrolState.state``'s number (:data:`PHASE_STATE`),
+  the patrol id (patrols reported so far, plus the one running), ``mapping``; sent on
+  every change and every ``state_period_s``.
+
+Times are seconds of the node's clock; poses ``(x_m, y_m, yaw_rad)`` in the map frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from planner.navigator import NavFailure, NavState
+from planner.patrol import (
+    NavOutcome,
+    NavResult,
+    PatrolConfig,
+    PatrolExecutive,
+    PatrolInput,
+    PatrolOutput,
+    PatrolPhase,
+    PatrolReport,
+)
+
+__all__ = [
+    "PHASE_STATE",
+    "PLANNING_FAILURES",
+    "GoalMessage",
+    "NavStatusIn",
+    "PatrolLink",
+    "PatrolLinkOutput",
+    "PatrolStateMessage",
+    "goal_id",
+]
+
+Pose2D = tuple[float, float, float]
+
+#: ``NavStatus.failure`` values that are failures of planning.
+PLANNING_FAILURES = frozenset(
+    f.value
+    for f in (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED, NavFailure.NO_PATH,
+              NavFailure.TIMEOUT)
+)
+#: ``PatrolState.state`` for each phase (nodes/runtime/msgs/PatrolState.msg).
+PHASE_STATE = {
+    PatrolPhase.IDLE: 0,
+    PatrolPhase.UNDOCKING: 1,
+    PatrolPhase.PATROLLING: 2,
+    PatrolPhase.RETURNING: 3,
+    PatrolPhase.PAUSED: 5,
+}
+_NS_PER_S = 1_000_000_000
+
+
+def goal_id(stamp_ns: int) -> str:
+    """``NavStatus.goal_id`` of a goal stamped ``stamp_ns``: ``"<sec>.<nanosec>"``."""
+    return f"{stamp_ns // _NS_PER_S}.{stamp_ns % _NS_PER_S:09d}"
+
+
+@dataclass(frozen=True)
+class NavStatusIn:
+    """The fields of a ``NavStatus`` message the patrol uses."""
+
+    goal_id: str
+    state: int
+    failure: str = ""
+    recoveries: int = 0
+
+
+@dataclass(frozen=True)
+class GoalMessage:
+    """A ``{ns}/goal`` to send: a goal in the map frame, or a cancel."""
+
+    stamp_ns: int
+    pose: Pose2D
+    cancel: bool
+    purpose: str
+
+    @property
+    def goal_id(self) -> str:
+        return goal_id(self.stamp_ns)
+
+
+@dataclass(frozen=True)
+class PatrolStateMessage:
+    patrol_id: int
+    state: int
+    mapping: bool
+
+
+@dataclass(frozen=True)
+class PatrolLinkOutput:
+    executive: PatrolOutput
+    goals: tuple[GoalMessage, ...]  # to send in this order (a cancel before a new goal)
+    state: PatrolStateMessage | None  # to publish now
+    report: PatrolReport | None
+
+
+class PatrolLink:
+    """See the module docstring. Call :meth:`step` at any rate, from one thread."""
+
+    def __init__(self, config: PatrolConfig, state_period_s: float = 1.0) -> None:
+        self.executive = PatrolExecutive(config)
+        self.state_period_s = state_period_s
+        self.reports = 0
+        self._current: tuple[str, int] | None = None  # goal_id, the executive's goal id
+        self._last_stamp_ns = -1
+        self._last_state: PatrolStateMessage | None = None
+        self._last_state_t = -math.inf
+
+    def nav_result(self, status: NavStatusIn | None) -> NavResult | None:
+        """The executive's view of a status; None unless it is for the current goal."""
+        cur = self._current
+        if status is None or cur is None or status.goal_id != cur[0]:
+            return None
+        if status.state == NavState.SUCCEEDED:
+            outcome = NavOutcome.SUCCEEDED
+        elif status.state == NavState.FAILED:
+            outcome = NavOutcome.FAILED
+        else:
+            outcome = NavOutcome.ACTIVE
+        failures = int(outcome is NavOutcome.FAILED and status.failure in PLANNING_FAILURES)
+        return NavResult(cur[1], outcome, int(status.recoveries), failures)
+
+    def stamp(self, now_s: float) -> int:
+        """A fresh header stamp (ns) for a goal sent at ``now_s``: later than every one
+        given before, even when the clock stands still or steps back."""
+        ns = int(round(now_s * 1e9)) if math.isfinite(now_s) else 0
+        self._last_stamp_ns = max(ns, self._last_stamp_ns + 1)
+        return self._last_stamp_ns
+
+    def step(
+        self,
+        now_s: float,
+        *,
+        pose: Pose2D | None = None,
+        battery_fraction: float | None = None,
+        estop: bool = False,
+        status: NavStatusIn | None = None,
+        map_used: str = "",
+    ) -> PatrolLinkOutput:
+        out = self.executive.step(PatrolInput(now_s, pose, battery_fraction, estop,
+                                              self.nav_result(status), map_used))
+        goals: list[GoalMessage] = []
+        if out.cancel:
+            goals.append(GoalMessage(self.stamp(now_s), (0.0, 0.0, 0.0), True, "cancel"))
+        if out.goal is not None:
+            g = GoalMessage(self.stamp(now_s), out.goal.pose, False, out.goal.purpose)
+            self._current = (g.goal_id, out.goal.goal_id)
+            goals.append(g)
+        if out.report is not None:
+            self.reports += 1
+        state = PatrolStateMessage(self.reports + (out.phase is not PatrolPhase.IDLE),
+                                   PHASE_STATE[out.phase], out.mapping_active)
+        due = state != self._last_state or now_s - self._last_state_t >= self.state_period_s
+        if due:
+            self._last_state, self._last_state_t = state, now_s
+        return PatrolLinkOutput(out, tuple(goals), state if due else None, out.report)

@@ -1,0 +1,135 @@
+"""The planner node's core: map intake, commands, zero commands, status cadence, velocity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.costmap import Costmap, CostmapConfig, CostmapError
+from planner.nav_link import MapIntake, NavEvents, NavLink, NavLinkConfig, PlannerConfig, build
+from planner.navigator import Navigator, NavigatorConfig, NavState
+from planner.recovery import RecoveryConfig
+from planner.robot import RobotModel
+from planner.seams import ControlOutput, Plan, PlanFailed, Scan
+
+GOAL = (3.0, 1.0, 0.0)
+
+
+class Line:
+    """A GlobalPlanner: start → goal."""
+
+    def __init__(self) -> None:
+        self.costmap: Costmap | None = None
+
+    def set_costmap(self, costmap: Costmap) -> None:
+        self.costmap = costmap
+
+    def plan(self, start, goal, now_s: float) -> Plan | PlanFailed:
+        return Plan([start, goal], 1.0, 1.0, 0.0, 0.0, "line")
+
+
+class Creep:
+    """A Controller: 0.2 m/s ahead, goal reached within 0.1 m; records the velocity it
+    was given."""
+
+    control_period_s = 0.1
+
+    def __init__(self) -> None:
+        self.velocities: list[tuple[float, float]] = []
+
+    def compute(self, pose, velocity, plan, scan: Scan | None, costmap=None) -> ControlOutput:
+        self.velocities.append(velocity)
+        return ControlOutput(0.2, 0.0, False, False, math.inf, 0, 1)
+
+    def goal_reached(self, pose, goal) -> bool:
+        return math.hypot(goal[0] - pose[0], goal[1] - pose[1]) < 0.1
+
+
+def _grid() -> npt.NDArray[np.int8]:
+    g = np.zeros((20, 40), dtype=np.int8)
+    g[0, :] = 100
+    return g
+
+
+def _link(status_period_s: float = 0.5) -> tuple[NavLink, Creep, MapIntake]:
+    creep = Creep()
+    nav = Navigator(NavigatorConfig(RecoveryConfig(sequence=())), planner=Line(),
+                    controller=creep, recoveries={})
+    intake = MapIntake(CostmapConfig(), RobotModel(), Line)
+    return NavLink(nav, NavLinkConfig(status_period_s=status_period_s)), creep, intake
+
+
+def test_map_intake_prepares_a_planner_and_skips_the_same_map() -> None:
+    _, _, intake = _link()
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    assert prepared is not None and prepared.planner.costmap is prepared.costmap  # type: ignore[attr-defined]
+    assert prepared.costmap.inscribed_radius_m == RobotModel().radius_m
+    assert intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0)) is None
+    assert intake.prepare(_grid(), 0.1, (1.0, 0.0, 0.0)) is not None  # moved: a new map
+    with pytest.raises(CostmapError):
+        intake.prepare(_grid(), 0.0, (0.0, 0.0, 0.0))
+
+
+def test_commands_then_zeros_and_status_on_change() -> None:
+    link, _, intake = _link()
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    out = link.step(0.0, (1.0, 1.0, 0.0), None, None,
+                    NavEvents(goal=("g", GOAL), map=prepared))
+    assert out.step.state is NavState.FOLLOWING and out.step.plan is not None
+    assert out.cmd == (0.0, 0.0) and out.publish_status  # planned this step
+    out = link.step(0.1, (1.0, 1.0, 0.0), None, None, NavEvents())
+    assert out.cmd == (0.2, 0.0) and not out.publish_status
+    out = link.step(0.2, GOAL, None, None, NavEvents())
+    assert out.step.state is NavState.SUCCEEDED and out.finished and out.publish_status
+    # Three zero commands when the goal ends, this step's included.
+    zeros = [out.cmd] + [link.step(0.3 + 0.1 * k, GOAL, None, None, NavEvents()).cmd
+                         for k in range(4)]
+    assert zeros == [(0.0, 0.0)] * 3 + [None] * 2
+
+
+def test_cancel_is_reported_at_once() -> None:
+    link, _, intake = _link(status_period_s=100.0)
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    link.step(0.0, (1.0, 1.0, 0.0), None, None, NavEvents(goal=("g", GOAL), map=prepared))
+    assert not link.step(0.1, (1.0, 1.0, 0.0), None, None, NavEvents()).publish_status
+    out = link.step(0.2, (1.0, 1.0, 0.0), None, None, NavEvents(cancel=True))
+    assert out.publish_status and out.step.state is NavState.CANCELLED and not out.finished
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.0, 1.5), min_size=1, max_size=30))
+def test_status_every_period_while_nothing_changes(gaps: list[float]) -> None:
+    link, _, _ = _link(status_period_s=0.5)
+    t, last = 0.0, -math.inf
+    for gap in gaps:
+        t += gap
+        out = link.step(t, None, None, None, NavEvents())  # idle: nothing changes
+        assert out.publish_status == (t - last >= 0.5) and out.cmd is None
+        if out.publish_status:
+            last = t
+
+
+def test_velocity_is_the_fresh_odometry_or_the_last_command() -> None:
+    link, creep, intake = _link()
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    link.step(0.0, (1.0, 1.0, 0.0), None, None, NavEvents(goal=("g", GOAL), map=prepared))
+    link.step(0.1, (1.0, 1.0, 0.0), None, (0.15, 0.01, 0.05), NavEvents())
+    link.step(0.2, (1.0, 1.0, 0.0), None, (0.15, 0.01, -1.0), NavEvents())  # stale
+    assert creep.velocities == [(0.15, 0.01), (0.2, 0.0)]
+
+
+def test_build_makes_the_configured_plugins_for_the_robot() -> None:
+    robot = RobotModel(radius_m=0.3, max_speed_mps=0.4)
+    link, intake = build(PlannerConfig(), robot)
+    assert link.nav.controller.control_period_s == 0.1
+    assert link.nav.controller.robot is robot  # type: ignore[attr-defined]
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    assert prepared is not None
+    assert prepared.costmap.inscribed_radius_m == pytest.approx(0.35)  # 0.3 + 0.05
+    with pytest.raises(ValueError, match="inscribed radius"):
+        build(PlannerConfig(costmap=CostmapConfig(inflation_radius_m=0.2)), robot)

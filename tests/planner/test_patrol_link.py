@@ -1,0 +1,114 @@
+"""The patrol executive on the wire: goal stamps and ids, status mapping, state republish."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.navigator import NavFailure, NavState
+from planner.patrol import NavOutcome, PatrolConfig, PatrolPhase, PatrolSchedule
+from planner.patrol_link import (
+    PHASE_STATE,
+    PLANNING_FAILURES,
+    NavStatusIn,
+    PatrolLink,
+    goal_id,
+)
+
+MONDAY_9 = 1457341200.0  # 2016-03-07 09:00 UTC
+DOCK = (0.0, 0.0, 0.0)
+WPS = ((2.0, 0.0, 0.0), (4.0, 0.0, 0.0))
+
+
+def _link(state_period_s: float = 1.0) -> PatrolLink:
+    cfg = PatrolConfig(waypoints=WPS, dock_pose=DOCK, undock_distance_m=0.5,
+                       schedule=PatrolSchedule(period_s=3600.0))
+    return PatrolLink(cfg, state_period_s)
+
+
+def _done(gid: str, failure: str = "", recoveries: int = 0) -> NavStatusIn:
+    state = NavState.FAILED if failure else NavState.SUCCEEDED
+    return NavStatusIn(gid, int(state), failure, recoveries)
+
+
+def test_goal_ids_are_header_stamps() -> None:
+    assert goal_id(1_457_341_200_000_000_005) == "1457341200.000000005"
+    assert goal_id(0) == "0.000000000"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 2e9, allow_nan=False), min_size=1, max_size=30))
+def test_every_goal_gets_its_own_increasing_stamp(times: list[float]) -> None:
+    link = _link()
+    stamps = [link.stamp(t) for t in times] + [link.stamp(math.nan)]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert len({goal_id(s) for s in stamps}) == len(stamps)
+
+
+def test_a_patrol_on_the_wire() -> None:
+    link = _link()
+    t = MONDAY_9
+    out = link.step(t, pose=DOCK, battery_fraction=0.9, map_used="m")
+    (undock,) = out.goals
+    assert not undock.cancel and undock.purpose == "undock" and undock.pose[0] == 0.5
+    assert undock.stamp_ns == int(t * 1e9)
+    assert out.state is not None
+    assert (out.state.patrol_id, out.state.state, out.state.mapping) == (1, 1, True)
+    # Status for another goal, or an active one, changes nothing; state is not resent.
+    out = link.step(t + 0.5, status=_done("1.000000000"))
+    assert out.goals == () and out.state is None
+    out = link.step(t + 0.6, status=NavStatusIn(undock.goal_id, int(NavState.FOLLOWING)))
+    assert out.goals == () and out.executive.phase is PatrolPhase.UNDOCKING
+    # A planning failure counts, being stuck does not.
+    out = link.step(t + 1.0, status=_done(undock.goal_id, recoveries=2))
+    wp0 = out.goals[0]
+    assert wp0.purpose == "waypoint 0" and wp0.stamp_ns > undock.stamp_ns
+    assert out.state is not None and out.state.state == PHASE_STATE[PatrolPhase.PATROLLING]
+    wp1 = link.step(t + 2.0, status=_done(wp0.goal_id, "no_path")).goals[0]
+    dock = link.step(t + 3.0, status=_done(wp1.goal_id, "stuck", recoveries=3)).goals[0]
+    assert dock.purpose == "dock" and dock.pose == DOCK
+    out = link.step(t + 4.0, status=_done(dock.goal_id))
+    report = out.report
+    assert report is not None and out.executive.phase is PatrolPhase.IDLE
+    assert report.planning_failures == 1 and report.recovery_events == 5
+    assert (report.waypoints_visited, report.waypoints_missed) == (0, 2)
+    assert out.state is not None and (out.state.patrol_id, out.state.state) == (1, 0)
+    assert not out.state.mapping
+
+
+def test_estop_cancels_with_its_own_stamp_and_resends_the_goal() -> None:
+    link = _link()
+    t = MONDAY_9
+    undock = link.step(t, battery_fraction=0.9).goals[0]
+    out = link.step(t, estop=True)
+    (cancel,) = out.goals
+    assert cancel.cancel and cancel.stamp_ns == undock.stamp_ns + 1
+    assert out.state is not None and out.state.state == PHASE_STATE[PatrolPhase.PAUSED]
+    again = link.step(t + 5.0).goals[0]
+    assert not again.cancel and again.pose == undock.pose and again.goal_id != undock.goal_id
+    # The old goal's result is ignored now.
+    assert link.nav_result(_done(undock.goal_id)) is None
+    result = link.nav_result(_done(again.goal_id, "timeout", 1))
+    assert result is not None and result.outcome is NavOutcome.FAILED
+    assert result.planning_failures == 1 and result.recovery_events == 1
+
+
+def test_planning_failures_are_the_navigators_planning_failures() -> None:
+    assert PLANNING_FAILURES == {f.value for f in NavFailure} - {NavFailure.STUCK.value}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.0, 3.0), min_size=1, max_size=40))
+def test_state_is_sent_on_change_and_every_state_period(gaps: list[float]) -> None:
+    link = _link(state_period_s=1.0)
+    t = MONDAY_9
+    last_sent = -math.inf
+    for i, gap in enumerate(gaps):
+        t += gap
+        out = link.step(t, battery_fraction=0.1)  # too low to start: stays idle
+        sent = out.state is not None
+        assert sent == (i == 0 or t - last_sent >= 1.0)
+        if sent:
+            last_sent = t
