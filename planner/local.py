@@ -6,7 +6,8 @@ the robot pose and the plan are in the ``map`` frame (REP-103, metres, yaw CCW r
 velocities are in ``base_link`` (``v`` forward m/s, ``w`` yaw rate rad/s). Scan beams are
 ``ranges_m``/``angles_rad`` in the ``laser`` frame, whose pose in ``base_link`` is
 ``laser_pose``. The footprint radius and the velocity and acceleration limits are the
-robot's (:class:`~planner.robot.RobotModel`); :class:`DwaConfig` holds the tuning.
+robot's (:class:`~planner.robot.RobotModel`); :class:`DwaConfig` holds the tuning,
+including the yaw acceleration the dynamic window assumes.
 
 How a step works (all vectorised; no Python loop over beams, samples or steps):
 
@@ -70,6 +71,10 @@ class DwaConfig:
         rotate_gain: rad/s per rad of yaw error when turning on the spot.
         turn_in_place_rad: blocked, still, and the carrot this far off the heading:
             turn towards it on the spot.
+        yaw_accel_radps2: the yaw acceleration the controller assumes; None: the
+            robot's limit. 2.0 is above the SCITOS-G5's 1.5 on purpose: a dynamic window
+            that reaches a little past what the base turns in one period (the base ramps
+            to the command at its own limit) keeps DWA from freezing in 1 m doorways.
     """
 
     plugin: Literal["dwa"] = "dwa"
@@ -93,8 +98,13 @@ class DwaConfig:
     goal_yaw_tolerance_rad: float = 0.2
     rotate_gain: float = 1.5
     turn_in_place_rad: float = 0.5
+    yaw_accel_radps2: float | None = 2.0
 
     def __post_init__(self) -> None:
+        if self.yaw_accel_radps2 is not None and not (
+            math.isfinite(self.yaw_accel_radps2) and self.yaw_accel_radps2 > 0
+        ):
+            raise ValueError("yaw_accel_radps2 must be positive and finite (or null)")
         if not (self.control_period_s > 0 and math.isfinite(self.control_period_s)):
             raise ValueError("control_period_s must be positive and finite")
         if self.v_samples < 2 or self.w_samples < 2:
@@ -152,6 +162,10 @@ class DwaController:
     def __init__(self, config: DwaConfig | None = None, robot: RobotModel | None = None) -> None:
         self.config = cfg = config or DwaConfig()
         self.robot = robot or RobotModel()
+        self._yaw_accel = (
+            cfg.yaw_accel_radps2 if cfg.yaw_accel_radps2 is not None
+            else self.robot.max_yaw_accel_radps2
+        )
         n = int(round(cfg.local_grid_size_m / cfg.local_grid_resolution_m))
         self._n = n + (n % 2)  # even, so base_link sits on a cell corner
         self._half_m = 0.5 * self._n * cfg.local_grid_resolution_m
@@ -204,8 +218,8 @@ class DwaController:
         v_hi = min(lim.max_speed_mps, v0 + lim.max_accel_mps2 * dt)
         if v_lo > v_hi:  # measured speed outside the limits: head back inside
             v_lo = v_hi = float(np.clip(v0, cfg.min_speed_mps, lim.max_speed_mps))
-        w_lo = max(-lim.max_yaw_rate_radps, w0 - lim.max_yaw_accel_radps2 * dt)
-        w_hi = min(lim.max_yaw_rate_radps, w0 + lim.max_yaw_accel_radps2 * dt)
+        w_lo = max(-lim.max_yaw_rate_radps, w0 - self._yaw_accel * dt)
+        w_hi = min(lim.max_yaw_rate_radps, w0 + self._yaw_accel * dt)
         if w_lo > w_hi:
             w_lo = w_hi = float(np.clip(w0, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps))
         vs = np.linspace(v_lo, v_hi, cfg.v_samples)
@@ -388,7 +402,7 @@ class DwaController:
             return None
         w_goal = float(np.clip(cfg.rotate_gain * err, -lim.max_yaw_rate_radps,
                                lim.max_yaw_rate_radps))
-        dw = lim.max_yaw_accel_radps2 * cfg.control_period_s
+        dw = self._yaw_accel * cfg.control_period_s
         return float(np.clip(w_goal, w0 - dw, w0 + dw))
 
     def _brake(
@@ -403,7 +417,7 @@ class DwaController:
         lim = self.robot
         dt = self.config.control_period_s
         v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
-        w = math.copysign(max(abs(w0) - lim.max_yaw_accel_radps2 * dt, 0.0), w0)
+        w = math.copysign(max(abs(w0) - self._yaw_accel * dt, 0.0), w0)
         return ControlOutput(v, w, not goal_reached, goal_reached, nearest, dropped, admissible)
 
     def _rotate_to(
@@ -416,7 +430,7 @@ class DwaController:
         w_goal = float(
             np.clip(cfg.rotate_gain * err, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps)
         )
-        dw = lim.max_yaw_accel_radps2 * dt
+        dw = self._yaw_accel * dt
         w = float(np.clip(w_goal, w0 - dw, w0 + dw))
         v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
         return ControlOutput(v, w, False, False, nearest, dropped, 1)

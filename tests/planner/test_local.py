@@ -73,7 +73,7 @@ def test_the_robots_limits_are_respected(
 ) -> None:
     robot = RobotModel(max_speed_mps=speed, max_yaw_rate_radps=yaw_rate, max_accel_mps2=accel,
                        max_decel_mps2=decel, max_yaw_accel_radps2=yaw_accel)
-    ctrl = DwaController(DwaConfig(), robot)
+    ctrl = DwaController(DwaConfig(yaw_accel_radps2=None), robot)
     cfg = ctrl.config
     _, hist = _drive(ctrl, wall_at_step=30, wall_x=4.0, steps=60)
     dt = cfg.control_period_s
@@ -147,8 +147,9 @@ def test_blocked_facing_away_from_the_path_turns_towards_it_on_the_spot() -> Non
     behind = np.array([[x, 0.0, math.pi] for x in np.linspace(0.0, -5.0, 101)])
     out = ctrl.compute((0.0, 0.0, 0.0), (0.0, 0.0), behind, wall)
     assert out.turning_in_place and not out.blocked and out.v_mps == 0.0
-    dw = ctrl.robot.max_yaw_accel_radps2 * ctrl.control_period_s
-    assert 0.0 < abs(out.w_radps) <= dw + 1e-9
+    yaw_accel = ctrl.config.yaw_accel_radps2
+    assert yaw_accel is not None
+    assert 0.0 < abs(out.w_radps) <= yaw_accel * ctrl.control_period_s + 1e-9
     # Facing the path, or still moving: blocked for real.
     ahead = ctrl.compute((0.0, 0.0, 0.0), (0.0, 0.0), PLAN, wall)
     assert ahead.blocked and not ahead.turning_in_place
