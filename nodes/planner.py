@@ -26,12 +26,11 @@ from nodes.runtime.inputs import MAP_FRAMES
 from nodes.runtime.keys import CANCEL_FRAME
 from nodes.runtime.messages import goal_id_of
 from nodes.runtime.node import Node
-from nodes.runtime.robot import RobotDescription
 from planner.costmap import CostmapError
 from planner.global_planner import seed_ompl
 from planner.nav_link import NavEvents, PlannerConfig, build
 from planner.robot import RobotModel
-from planner.seams import Plan, Scan
+from planner.seams import Scan
 
 #: The node's config section (``nodes.planner``) is the core's.
 PlannerNodeConfig = PlannerConfig
@@ -41,13 +40,6 @@ def _pose2d(p: Any) -> tuple[float, float, float]:
     return float(p.position.x), float(p.position.y), messages.yaw_of(p.orientation)
 
 
-def robot_model(robot: RobotDescription) -> RobotModel:
-    f, lim = robot.footprint, robot.limits
-    return RobotModel(f.radius_m, f.length_m, f.width_m, lim.max_speed_mps,
-                      lim.max_yaw_rate_radps, lim.max_accel_mps2, lim.max_decel_mps2,
-                      lim.max_yaw_accel_radps2)
-
-
 class PlannerNode(Node):
     def __init__(self, stack: StackConfig, cfg: PlannerConfig, name: str = "planner") -> None:
         super().__init__(name, stack)
@@ -55,7 +47,8 @@ class PlannerNode(Node):
         if cfg.ompl_seed is not None:
             seed_ompl(cfg.ompl_seed)
         try:
-            self.link, self.intake = build(cfg, robot_model(self.robot))
+            self.link, self.intake = build(cfg, RobotModel.of(self.robot.footprint,
+                                                              self.robot.limits))
         except ValueError as exc:
             self.close()
             raise ConfigError(f"{stack.source}: nodes.{name}: {exc}") from None
@@ -66,7 +59,6 @@ class PlannerNode(Node):
         self._scan: Scan | None = None
         self._odom: tuple[float, float, float] | None = None  # v, w, stamp
         self.maps_built = 0
-        self.plans_published = 0
         self.cmd_pub = self.publisher(keys.CMD_VEL)
         self.plan_pub = self.publisher(keys.PLAN, latched=True)
         self.status_pub = self.publisher(keys.NAV_STATUS, latched=True)
@@ -141,9 +133,11 @@ class PlannerNode(Node):
         if events.goal is not None:
             self.log.info("goal %s: (%.2f, %.2f, %.2f)", events.goal[0], *events.goal[1])
         out = self.link.step(now, self._pose, self._scan, self._odom, events)
-        step = out.step
+        step, hdr = out.step, messages.header(now, "map")
         if step.plan is not None:
-            self.publish_plan(step.plan, now)
+            ps = messages.msg_class("geometry_msgs/msg/PoseStamped")
+            self.plan_pub.put(messages.msg_class("nav_msgs/msg/Path")(header=hdr, poses=[
+                ps(header=hdr, pose=messages.pose(*p)) for p in step.plan.waypoints]))
         if out.cmd is not None:
             vec = messages.msg_class("geometry_msgs/msg/Vector3")
             self.cmd_pub.put(messages.msg_class("geometry_msgs/msg/Twist")(
@@ -153,15 +147,8 @@ class PlannerNode(Node):
                           step.failure, step.recoveries)
         if out.publish_status:
             self.status_pub.put(messages.msg_class(keys.NAV_STATUS.msgtype)(
-                header=messages.header(now, "map"), goal_id=step.goal_id, state=int(step.state),
-                failure=step.failure, recoveries=step.recoveries, message=step.message))
-
-    def publish_plan(self, plan: Plan, now: float) -> None:
-        ps = messages.msg_class("geometry_msgs/msg/PoseStamped")
-        hdr = messages.header(now, "map")
-        self.plan_pub.put(messages.msg_class("nav_msgs/msg/Path")(
-            header=hdr, poses=[ps(header=hdr, pose=messages.pose(*p)) for p in plan.waypoints]))
-        self.plans_published += 1
+                header=hdr, goal_id=step.goal_id, state=int(step.state), failure=step.failure,
+                recoveries=step.recoveries, message=step.message))
 
 
 def run(stack: StackConfig, name: str = "planner") -> None:

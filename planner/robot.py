@@ -9,8 +9,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 __all__ = ["RobotModel"]
+
+
+class _Footprint(Protocol):
+    @property
+    def radius_m(self) -> float: ...
+    @property
+    def length_m(self) -> float: ...
+    @property
+    def width_m(self) -> float: ...
+
+
+class _Limits(Protocol):
+    @property
+    def max_speed_mps(self) -> float: ...
+    @property
+    def max_yaw_rate_radps(self) -> float: ...
+    @property
+    def max_accel_mps2(self) -> float: ...
+    @property
+    def max_decel_mps2(self) -> float: ...
+    @property
+    def max_yaw_accel_radps2(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -39,3 +62,10 @@ class RobotModel:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v}")
+
+    @classmethod
+    def of(cls, footprint: _Footprint, limits: _Limits) -> RobotModel:
+        """The model of a robot description's footprint and limits."""
+        return cls(footprint.radius_m, footprint.length_m, footprint.width_m,
+                   limits.max_speed_mps, limits.max_yaw_rate_radps, limits.max_accel_mps2,
+                   limits.max_decel_mps2, limits.max_yaw_accel_radps2)

@@ -274,3 +274,8 @@ def test_config_names_plugins_and_refuses_what_the_robot_describes(tmp_path: Pat
         doc: dict[str, Any] = {key: 1.0} if section is None else {section: {key: 1.0}}
         with pytest.raises(ConfigError, match=f"stack.yaml: unknown key '.*{key}'"):
             load(doc)
+
+
+def test_a_costmap_the_robot_cannot_have_is_a_config_error(stack: StackConfig, peer: Peer) -> None:
+    with pytest.raises(ConfigError, match="inscribed radius"):
+        PlannerNode(stack, fast_config(costmap=CostmapConfig(inflation_radius_m=0.2)))
