@@ -146,7 +146,7 @@ class Navigator:
 
     def __init__(
         self,
-        config: NavigatorConfig | None,
+        config: NavigatorConfig | None = None,
         *,
         planner: GlobalPlanner,
         controller: Controller,
