@@ -65,6 +65,7 @@ class IntegrationResult:
         promoted: number of maps integrated from a promoted hypothesis (0 otherwise).
         hypothesis_maps: maps in the pending hypothesis after this one.
         cells_observed: known cells in the submitted map.
+        unexplained, missing: the score's parts (:class:`fremen.anomaly.AnomalyScore`).
     """
 
     accepted: bool
@@ -73,6 +74,8 @@ class IntegrationResult:
     promoted: int = 0
     hypothesis_maps: int = 0
     cells_observed: int = 0
+    unexplained: float = float("nan")
+    missing: float = float("nan")
 
 
 @dataclass
@@ -212,7 +215,9 @@ class MapGate:
             g.integrate(flat, t_s)
             return IntegrationResult(True, 0.0, "first map: seeds the model", 0, 0, observed)
 
-        score = g.score(flat, t_s, config=self.config.score).score
+        detail = g.score(flat, t_s, config=self.config.score)
+        score = detail.score
+        parts = {"unexplained": detail.unexplained, "missing": detail.missing}
         limit = self.config.max_score
         pending = self._pending_maps()
         if pending:
@@ -233,13 +238,13 @@ class MapGate:
                         True, score,
                         f"promoted an alternative hypothesis of {len(maps)} maps: "
                         "the place changed",
-                        len(maps), 0, observed,
+                        len(maps), 0, observed, **parts,
                     )
                 return IntegrationResult(
                     False, score,
                     f"score {score:.3f} > {limit:.3f}; supports the alternative hypothesis "
                     f"({n} of {self.config.promote_after + 1} maps)",
-                    0, n, observed,
+                    0, n, observed, **parts,
                 )
         if score <= limit:
             note = ""
@@ -248,7 +253,7 @@ class MapGate:
                 note = "; the pending hypothesis was discarded"
             g.integrate(flat, t_s)
             return IntegrationResult(True, score, f"score {score:.3f} <= {limit:.3f}{note}",
-                                     0, 0, observed)
+                                     0, 0, observed, **parts)
         # Anomalous and not supporting the current hypothesis: it starts a new one.
         if pending:
             self._discard_pending()
@@ -256,7 +261,7 @@ class MapGate:
         return IntegrationResult(
             False, score,
             f"anomalous: score {score:.3f} > {limit:.3f}; kept as an alternative hypothesis",
-            0, len(self._pending.times_s), observed,
+            0, len(self._pending.times_s), observed, **parts,
         )
 
 

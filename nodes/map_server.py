@@ -1,13 +1,18 @@
 """The FreMEn map server node (§III, §IV): integrate patrol maps, predict maps.
 
-Serves ``{ns}/map/predict`` and ``{ns}/map/integrate``, publishes ``{ns}/map`` (the
-prediction for now, latched) at start, after each integration and periodically, and
-persists the grid atomically after each accepted map. ``{ns}/patrol_map`` samples are
-integrated too, so a mapper may either publish or query.
+Serves ``{ns}/map/predict`` and ``{ns}/map/integrate`` and publishes ``{ns}/map``
+(latched): at start and after each integration the prediction for now, and when a patrol
+starts (``{ns}/patrol/state`` leaves IDLE with a new patrol id) the prediction for the
+patrol's start, which the localiser and the planner then use for the whole patrol
+(§III-B); optionally also every ``publish_period_s``. Every integration, accepted or not,
+is published on ``{ns}/map/events``. The grid is persisted atomically after each
+accepted map. ``{ns}/patrol_map`` samples are integrated too, so a mapper may either
+publish or query.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 from collections.abc import Mapping
@@ -40,7 +45,9 @@ class MapServerConfig:
         periods_s: Ω for a new grid.
         order: default m of eq. (3) for predictions.
         persistence: blend in eq. (2) by default.
-        publish_period_s: republish the prediction for now this often (0: never).
+        publish_period_s: also republish the prediction for now this often (0: never;
+            a prediction that changes during a patrol makes the localiser and the
+            planner rebuild their fields for nothing).
         hypothesis_dir: where rejected maps are kept; default ``<grid_path>.hypotheses``.
         gate: the anomaly gate's thresholds.
     """
@@ -54,7 +61,7 @@ class MapServerConfig:
     periods_s: tuple[float, ...] = DEFAULT_PERIODS_S
     order: int = 2
     persistence: bool = True
-    publish_period_s: float = 10.0
+    publish_period_s: float = 0.0
     hypothesis_dir: str | None = None
     gate: GateConfig = field(default_factory=GateConfig)
 
@@ -100,9 +107,15 @@ class MapServer(Node):
         self.gate = MapGate(self.grid, cfg.gate, hypothesis_dir=hyp)
         self._lock = threading.Lock()
         self.map_pub = self.publisher(keys.MAP, latched=True)
+        self.events_pub = self.publisher(keys.MAP_EVENTS)
+        self._patrol_id: int | None = None
+        # Stamps of the maps judged lately: the published copy of a map sent to
+        # map/integrate is not judged twice, whatever the verdict was.
+        self._handled: collections.deque[float] = collections.deque(maxlen=256)
         self.serve(keys.MAP_PREDICT, self.on_predict)
         self.serve(keys.MAP_INTEGRATE, self.on_integrate)
         self.subscribe(keys.PATROL_MAP, self.on_patrol_map)
+        self.subscribe(keys.PATROL_STATE, self.on_patrol_state, latched=True)
         self.publish_now()
         if cfg.publish_period_s > 0:
             self.every(cfg.publish_period_s, self.publish_now, "publish")
@@ -124,6 +137,18 @@ class MapServer(Node):
             return
         self.map_pub.put(self.prediction_msg(self.now()))
 
+    def on_patrol_state(self, msg: Any) -> None:
+        """A patrol starting gets the map predicted for its start (§III-B)."""
+        pid = int(msg.patrol_id)
+        if int(msg.state) == 0 or pid == self._patrol_id:  # IDLE, or a patrol already served
+            return
+        self._patrol_id = pid
+        t = messages.stamp_to_s(msg.header.stamp)
+        if self.grid.maps_integrated == 0 or not math.isfinite(t):
+            return
+        self.map_pub.put(self.prediction_msg(t))
+        self.log.info("patrol %d: published the map predicted for its start (%.0f)", pid, t)
+
     # ------------------------------------------------------------------ services
     def on_predict(self, params: Mapping[str, str], _request: Any) -> Any:
         q = parse_predict(params, self.now() if self.clock_ready else None, self.parse_time)
@@ -131,7 +156,21 @@ class MapServer(Node):
             raise ValueError("the grid holds no map yet")
         return self.prediction_msg(q.t_s, q.model, q.order)
 
-    def integrate(self, msg: Any) -> IntegrationResult:
+    def integrate(self, msg: Any) -> Any:
+        """Judge and integrate one patrol map; the IntegrationResult message, which is
+        also published on ``{ns}/map/events``."""
+        t = messages.stamp_to_s(msg.header.stamp)
+        with self._lock:
+            self._handled.append(t)
+        result = self._integrate(msg)
+        self.log.info("patrol map at %.0f: %s", t, result.reason)
+        reply = self.result_msg(result, msg.header.stamp)
+        self.events_pub.put(reply)
+        if result.accepted:
+            self.publish_now()
+        return reply
+
+    def _integrate(self, msg: Any) -> IntegrationResult:
         try:
             cells, res, origin, t = messages.grid_of(msg)
         except messages.MessageError as exc:
@@ -146,30 +185,33 @@ class MapServer(Node):
                 return IntegrationResult(False, math.nan, f"refused: {exc}")
             if result.accepted:
                 self.grid.save(self.cfg.grid_path)
-        self.log.info("patrol map at %.0f: %s", t, result.reason)
-        if result.accepted:
-            self.publish_now()
         return result
 
-    def on_integrate(self, _params: Mapping[str, str], request: Any) -> Any:
-        r = self.integrate(request)
+    def result_msg(self, r: IntegrationResult, map_stamp: Any) -> Any:
         cls = messages.msg_class(messages.own_type("IntegrationResult"))
         return cls(
             header=messages.header(self.now(), "map"),
+            map_stamp=map_stamp,
             accepted=r.accepted,
             score=float(r.score),
+            unexplained=float(r.unexplained),
+            missing=float(r.missing),
             reason=r.reason,
             promoted=r.promoted,
             hypothesis_maps=r.hypothesis_maps,
             cells_observed=r.cells_observed,
+            maps_integrated=self.grid.maps_integrated,
         )
+
+    def on_integrate(self, _params: Mapping[str, str], request: Any) -> Any:
+        return self.integrate(request)
 
     def on_patrol_map(self, msg: Any) -> None:
         # The mapper both publishes its patrol map and sends it to map/integrate; the
         # second copy of a map already handled is not an error.
         t = messages.stamp_to_s(msg.header.stamp)
         with self._lock:
-            seen = t in self.grid.times_s or t in self.gate.pending_hypothesis
+            seen = t in self._handled or t in self.grid.times_s or t in self.gate.pending_hypothesis
         if seen:
             self.log.debug("patrol map at %.3f already handled", t)
             return

@@ -283,8 +283,9 @@ class PatrolMapper:
         if p.size != 3 or not np.all(np.isfinite(p)):
             out.drop("bad_pose", "non-finite pose")
             return out
-        # The odometry at the pose's stamp, interpolated as the localiser took it.
-        odom = self.odom.for_scan(t_s, self.config.max_odom_age_s)
+        # The odometry at the pose's stamp, interpolated as the localiser took it; any
+        # earlier sample will do across a gap (the localiser carried its pose over it).
+        odom = self.odom.for_scan(t_s, self.config.odom_buffer_s)
         if isinstance(odom, Drop):
             out.drop("pose_without_odom", odom.detail)
             return out

@@ -185,3 +185,42 @@ def test_predict_far_outside_int32_time_is_refused_and_the_service_lives_on(serv
     with pytest.raises(ServiceError, match="int32"):
         call(session, "t", keys.MAP_PREDICT, {"t": "1e10"})
     assert messages.grid_of(call(session, "t", keys.MAP_PREDICT, {"t": f"{T0:.0f}"}))[0].shape == SHAPE
+
+
+def test_every_integration_is_an_event_and_a_patrol_start_gets_its_map(server):
+    session, _, _ = server
+    events: list = []
+    maps: list = []
+    got = threading.Condition()
+
+    def on(sample, into, typ):
+        with got:
+            into.append(messages.decode(sample.payload.to_bytes(), typ))
+            got.notify_all()
+
+    session.declare_subscriber(keys.MAP_EVENTS.key("t"),
+                               lambda s: on(s, events, keys.MAP_EVENTS.msgtype))
+    session.declare_subscriber(keys.MAP.key("t"), lambda s: on(s, maps, keys.MAP.msgtype))
+    state_pub = session.declare_publisher(keys.PATROL_STATE.key("t"))
+    for t, shift in ((T0, 0), (T0 + 600, 0), (T0 + 1200, 6)):
+        call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(t, shift), t))
+    with got:
+        assert got.wait_for(lambda: len(events) == 3, timeout=10)
+    assert [e.accepted for e in events] == [True, True, False]
+    assert messages.stamp_to_s(events[2].map_stamp) == T0 + 1200
+    assert events[2].score > GateConfig().max_score and events[1].maps_integrated == 2
+    # A patrol starting at 09:00 is given the map predicted for 09:00, once.
+    start = T0 + 3600
+    cls = messages.msg_class(keys.PATROL_STATE.msgtype)
+    wait = threading.Event()
+    for _ in range(200):
+        if state_pub.matching_status.matching:
+            break
+        wait.wait(0.05)
+    for _ in range(2):
+        state_pub.put(messages.encode(cls(header=messages.header(start, "map"), patrol_id=7,
+                                          state=1, mapping=True), keys.PATROL_STATE.msgtype))
+    with got:
+        assert got.wait_for(
+            lambda: any(messages.stamp_to_s(m.header.stamp) == start for m in maps), timeout=10)
+    assert sum(messages.stamp_to_s(m.header.stamp) == start for m in maps) == 1

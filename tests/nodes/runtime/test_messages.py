@@ -39,8 +39,9 @@ def test_occupancy_grid_round_trip_from_probabilities():
 
 def test_own_types_round_trip():
     cls = messages.msg_class(messages.own_type("IntegrationResult"))
-    msg = cls(header=messages.header(1.5, "map"), accepted=False, score=0.7, reason="anomalous",
-              promoted=0, hypothesis_maps=1, cells_observed=42)
+    msg = cls(header=messages.header(1.5, "map"), map_stamp=messages.stamp(1.0), accepted=False,
+              score=0.7, unexplained=0.7, missing=0.1, reason="anomalous", promoted=0,
+              hypothesis_maps=1, cells_observed=42, maps_integrated=3)
     back = messages.decode(messages.encode(msg, msg.__msgtype__), msg.__msgtype__)
     assert (back.accepted, back.score, back.reason, back.cells_observed) == (False, 0.7, "anomalous", 42)
 
