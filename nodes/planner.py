@@ -6,6 +6,7 @@ and ``{ns}/map`` (latched); publishes ``{ns}/plan`` (nav_msgs/Path), ``{ns}/cmd_
 map inbox's thread (:class:`planner.nav_link.MapIntake`); a timer on the node's clock
 runs :class:`planner.nav_link.NavLink` every control period. A goal in frame ``map`` (or
 ``""``) starts a new goal, named by its header stamp (:func:`goal_id_of`); one in frame
+``dock`` is a straight move to a map pose (onto or off the charger); one in frame
 ``cancel`` cancels; other frames and non-finite poses are counted and dropped.
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 from nodes.runtime import keys, messages
 from nodes.runtime.config import ConfigError, StackConfig
 from nodes.runtime.inputs import MAP_FRAMES
-from nodes.runtime.keys import CANCEL_FRAME
+from nodes.runtime.keys import CANCEL_FRAME, DOCK_FRAME
 from nodes.runtime.messages import goal_id_of
 from nodes.runtime.node import Node
 from planner.costmap import CostmapError
@@ -99,10 +100,11 @@ class PlannerNode(Node):
             self._event(cancel=True, goal=None)
             return
         goal = _pose2d(msg.pose)
-        if frame not in MAP_FRAMES or not all(math.isfinite(v) for v in goal):
+        straight = frame == DOCK_FRAME
+        if not (frame in MAP_FRAMES or straight) or not all(math.isfinite(v) for v in goal):
             self.drops.drop("bad_goal", f"frame {frame!r}, pose {goal}")
             return
-        self._event(goal=(goal_id_of(msg), goal), cancel=False)
+        self._event(goal=(goal_id_of(msg), goal), cancel=False, straight=straight)
 
     def on_pose(self, msg: Any) -> None:
         pose = _pose2d(msg.pose.pose)

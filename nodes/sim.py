@@ -45,6 +45,7 @@ class SimNodeConfig:
         start_pose: ground-truth start ``[x_m, y_m, yaw_rad]``; default the dock.
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
         warp_idle_s: sim seconds of docked idleness before a warp.
+        warp_align_s: warps end on multiples of this in local time (0: no alignment).
         laser_drop_period_s: fault injection, sim s: the laser drops its TCP clients this
             often (0: never).
     """
@@ -62,6 +63,7 @@ class SimNodeConfig:
     start_pose: tuple[float, float, float] | None = None
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
+    warp_align_s: float = 0.0
     laser_drop_period_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -71,7 +73,7 @@ class SimNodeConfig:
 
     def runner(self) -> RunnerConfig:
         return RunnerConfig(self.real_time_factor, self.warp_when_docked_s, self.warp_idle_s,
-                            self.laser_drop_period_s)
+                            self.warp_align_s, self.laser_drop_period_s)
 
 
 def build_robot(stack: StackConfig, cfg: SimNodeConfig) -> SimulatedRobot:

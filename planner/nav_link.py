@@ -34,6 +34,7 @@ from planner.navigator import TERMINAL, Navigator, NavigatorConfig, NavInput, Na
 from planner.recovery import RecoveryConfig
 from planner.robot import RobotModel
 from planner.seams import GlobalPlanner, Scan
+from planner.straight import StraightMoveConfig
 
 __all__ = [
     "MapIntake",
@@ -85,6 +86,7 @@ class PlannerConfig:
     progress_required_movement_m: float = 0.3
     progress_time_allowance_s: float = 10.0
     blocked_timeout_s: float = 2.0
+    straight: StraightMoveConfig = field(default_factory=StraightMoveConfig)
     status_period_s: float = 0.5
     odom_max_age_s: float = 0.5
 
@@ -96,7 +98,8 @@ def build(config: PlannerConfig, robot: RobotModel) -> tuple[NavLink, MapIntake]
     inscribed_radius(config.costmap, robot.radius_m)
     nav = plugins.make_navigator(
         NavigatorConfig(config.recovery, config.progress_required_movement_m,
-                        config.progress_time_allowance_s, config.blocked_timeout_s),
+                        config.progress_time_allowance_s, config.blocked_timeout_s,
+                        straight=config.straight, robot_radius_m=robot.radius_m),
         config.global_planner, config.controller, robot)
     link = NavLink(nav, NavLinkConfig(config.status_period_s, config.odom_max_age_s))
     return link, MapIntake(config.costmap, robot,
@@ -162,6 +165,7 @@ class NavEvents:
     goal: tuple[str, Pose2D] | None = None
     cancel: bool = False
     map: Prepared | None = None
+    straight: bool = False  # the goal is a straight move (onto or off the charger)
 
 
 @dataclass(frozen=True)
@@ -203,7 +207,7 @@ class NavLink:
         if events.cancel:
             nav.cancel()
         if events.goal is not None:
-            nav.set_goal(events.goal[0], events.goal[1], now_s)
+            nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
         step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan))
         cmd: tuple[float, float] | None = None
         if step.state not in TERMINAL:

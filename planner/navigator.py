@@ -44,6 +44,7 @@ from planner.costmap import Costmap, mark_scan
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
 from planner.seams import Controller, GlobalPlanner, Plan, PlanFailed, Recovery, Scan
+from planner.straight import StraightMove, StraightMoveConfig
 
 __all__ = [
     "TERMINAL",
@@ -97,6 +98,8 @@ class NavigatorConfig:
         blocked_timeout_s: stuck when the controller finds no admissible trajectory
             this long (s).
         backup_lookahead_m: a backing-up recovery stops when this far behind is lethal.
+        straight: how a straight goal (onto or off the charger) drives.
+        robot_radius_m: the base's radius, for the straight move's clearance check.
     """
 
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
@@ -104,6 +107,8 @@ class NavigatorConfig:
     progress_time_allowance_s: float = 10.0
     blocked_timeout_s: float = 2.0
     backup_lookahead_m: float = 0.1
+    straight: StraightMoveConfig = field(default_factory=StraightMoveConfig)
+    robot_radius_m: float = 0.35
 
     def __post_init__(self) -> None:
         if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0:
@@ -181,6 +186,8 @@ class Navigator:
         self._blocked_since: float | None = None
         self._recovered_at: Pose2D | None = None
         self._goal_seq = 0
+        self._straight_goal = False
+        self._straight: StraightMove | None = None
 
     # -- inputs ---------------------------------------------------------------------
 
@@ -198,8 +205,10 @@ class Navigator:
         if self.state is NavState.FOLLOWING:
             self._replan = True
 
-    def set_goal(self, goal_id: str, goal: Pose2D, now_s: float) -> None:
-        """Start a new goal (replacing any current one)."""
+    def set_goal(self, goal_id: str, goal: Pose2D, now_s: float, straight: bool = False) -> None:
+        """Start a new goal (replacing any current one). A ``straight`` goal is driven
+        along the line from the robot to it, without a plan or a costmap
+        (:mod:`planner.straight`): onto the charger, or off it."""
         self._goal_seq += 1
         self.recovery.new_goal(self._goal_seq)
         self.goal_id = goal_id
@@ -216,6 +225,11 @@ class Navigator:
         self._behaviour = None
         self._blocked_since = None
         self._recovered_at = None
+        self._straight_goal = straight
+        self._straight = None
+        if straight:
+            self.state = NavState.FOLLOWING
+            self.message = "straight move"
 
     def cancel(self) -> None:
         if self.state not in TERMINAL:
@@ -248,6 +262,8 @@ class Navigator:
         if pose is None or not all(math.isfinite(p) for p in pose):
             self.message = "waiting for a pose"
             return 0.0, 0.0, None
+        if self._straight_goal:
+            return self._drive_straight(pose, inp)
         if self._costmap is None:
             self.message = "waiting for a map"
             return 0.0, 0.0, None
@@ -256,6 +272,22 @@ class Navigator:
         if self.state is NavState.RECOVERING:
             return self._recover(pose, inp)
         return self._follow(pose, inp)
+
+    def _drive_straight(self, pose: Pose2D, inp: NavInput) -> tuple[float, float, Plan | None]:
+        assert self.goal is not None
+        if self._straight is None:
+            self._straight = StraightMove(self.config.straight, pose, self.goal,
+                                          self.config.robot_radius_m, inp.now_s)
+        step = self._straight.step(pose, inp.now_s, inp.scan)
+        self.message = step.message
+        if step.done:
+            self.state = NavState.SUCCEEDED
+            return 0.0, 0.0, None
+        if step.failure:
+            self.state = NavState.FAILED
+            self.failure = NavFailure(step.failure)
+            return 0.0, 0.0, None
+        return step.v_mps, step.w_radps, None
 
     # -- planning -------------------------------------------------------------------
 

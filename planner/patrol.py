@@ -10,8 +10,11 @@ state, publish a report).
 
 Behaviour:
 
-* When the schedule is due and the robot is idle: start a patrol (mapping on), drive to
-  the undock pose, visit the waypoints in order, then return to the dock pose.
+* When the schedule is due and the robot is idle: start a patrol (mapping on), move
+  straight off the charger to the undock pose, visit the waypoints in order, return to
+  the undock pose (the pre-dock pose) and move straight back onto the charger
+  (:mod:`planner.straight`: a costmap makes the dock itself lethal). The report says
+  whether docking succeeded.
 * A waypoint that fails is skipped (counted in ``waypoints_missed``).
 * Battery below ``low_battery_fraction``: the remaining waypoints are missed and the
   robot returns to the dock.
@@ -44,20 +47,48 @@ _DAY_S = 86400.0
 
 @dataclass(frozen=True)
 class PatrolSchedule:
-    """Start a patrol every ``period_s`` while the local time of day is within
-    ``[start_hour, end_hour)`` on the listed weekdays (0 = Monday). Local time is the
-    stack's time zone (``utc_offset_s``), so a schedule and a naive ISO time agree."""
+    """When patrols start, in local time (the stack's ``utc_offset_s``, so that a schedule
+    and a naive ISO time agree) on the listed weekdays (0 = Monday).
+
+    With ``times_h`` empty, a patrol starts every ``period_s`` while the time of day is
+    within ``[start_hour, end_hour)``. With ``times_h``, at each of those hours of the day
+    (e.g. ``[6.5, 10, 15, 19]``): a start is due from that hour until ``grace_s`` after it,
+    once (a robot busy or charging at 10:00 still patrols at 10:20, not at 10:50).
+    """
 
     period_s: float = 600.0
     start_hour: float = 0.0
     end_hour: float = 24.0
     weekdays: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
+    times_h: tuple[float, ...] = ()
+    grace_s: float = 1800.0
 
     def __post_init__(self) -> None:
         if self.period_s <= 0:
             raise ValueError("period_s must be positive")
         if not 0.0 <= self.start_hour < self.end_hour <= 24.0:
             raise ValueError("need 0 <= start_hour < end_hour <= 24")
+        if any(not 0.0 <= h < 24.0 for h in self.times_h):
+            raise ValueError("times_h must lie within [0, 24)")
+        if self.grace_s <= 0:
+            raise ValueError("grace_s must be positive")
+        if any(not 0 <= d <= 6 for d in self.weekdays):
+            raise ValueError("weekdays are 0 (Monday) .. 6 (Sunday)")
+
+    def slot(self, now_s: float, utc_offset_s: float = 0.0) -> float | None:
+        """With ``times_h``: the scheduled start (Unix s) whose grace window holds
+        ``now_s``, or None."""
+        local = now_s + utc_offset_s
+        day0 = math.floor(local / _DAY_S) * _DAY_S
+        for d in (day0, day0 - _DAY_S):
+            weekday = (int(d // _DAY_S) + 3) % 7  # 1970-01-01 was a Thursday
+            if weekday not in self.weekdays:
+                continue
+            for h in sorted(self.times_h, reverse=True):
+                start = d + h * 3600.0
+                if start <= local < start + self.grace_s:
+                    return start - utc_offset_s
+        return None
 
     def in_hours(self, now_s: float, utc_offset_s: float = 0.0) -> bool:
         local = now_s + utc_offset_s
@@ -67,7 +98,12 @@ class PatrolSchedule:
         return weekday in self.weekdays and self.start_hour <= hour < self.end_hour
 
     def is_due(self, now_s: float, last_start_s: float | None, utc_offset_s: float = 0.0) -> bool:
-        if not math.isfinite(now_s) or not self.in_hours(now_s, utc_offset_s):
+        if not math.isfinite(now_s):
+            return False
+        if self.times_h:
+            slot = self.slot(now_s, utc_offset_s)
+            return slot is not None and (last_start_s is None or last_start_s < slot)
+        if not self.in_hours(now_s, utc_offset_s):
             return False
         return last_start_s is None or now_s - last_start_s >= self.period_s
 
@@ -106,6 +142,7 @@ class PatrolPhase(enum.Enum):
     UNDOCKING = "undocking"
     PATROLLING = "patrolling"
     RETURNING = "returning"
+    DOCKING = "docking"
     PAUSED = "paused"
 
 
@@ -129,7 +166,8 @@ class NavResult:
 class GoalRequest:
     goal_id: int
     pose: Pose2D
-    purpose: str  # "undock", "waypoint <i>", "dock"
+    purpose: str  # "undock", "waypoint <i>", "pre-dock", "dock"
+    straight: bool = False  # a straight move (off or onto the charger), not a plan
 
 
 @dataclass(frozen=True)
@@ -156,6 +194,12 @@ class PatrolReport:
     map_used: str
     low_battery: bool
     estops: int
+    docked: bool = False
+    # What the map server did with this patrol's map ({ns}/map/events); unknown until then.
+    patrol_map_judged: bool = False
+    patrol_map_accepted: bool = False
+    patrol_map_score: float = float("nan")
+    patrol_map_result: str = ""
 
 
 @dataclass(frozen=True)
@@ -180,6 +224,7 @@ class _PatrolStats:
     missed: int = 0
     low_battery: bool = False
     estops: int = 0
+    docked: bool = False
     # Counts per goal, so that repeated status messages for one goal aren't summed.
     per_goal: dict[int, tuple[int, int]] = field(default_factory=dict)
 
@@ -204,8 +249,8 @@ class PatrolExecutive:
     def current_goal(self) -> GoalRequest | None:
         return self._goal
 
-    def _new_goal(self, pose: Pose2D, purpose: str) -> GoalRequest:
-        g = GoalRequest(self._next_goal_id, pose, purpose)
+    def _new_goal(self, pose: Pose2D, purpose: str, straight: bool = False) -> GoalRequest:
+        g = GoalRequest(self._next_goal_id, pose, purpose, straight)
         self._next_goal_id += 1
         self._goal = g
         return g
@@ -242,7 +287,7 @@ class PatrolExecutive:
                 self.config.waypoints[self._wp_index], f"waypoint {self._wp_index}"
             )
         self.phase = PatrolPhase.RETURNING
-        return self._new_goal(self.config.dock_pose, "dock")
+        return self._new_goal(self.config.undock_pose, "pre-dock")
 
     def _finish(self, now_s: float) -> PatrolOutput:
         st = self._stats
@@ -262,6 +307,7 @@ class PatrolExecutive:
             map_used=st.map_used,
             low_battery=st.low_battery,
             estops=st.estops,
+            docked=st.docked,
         )
         self.phase = PatrolPhase.IDLE
         self._goal = None
@@ -285,7 +331,7 @@ class PatrolExecutive:
             if self._stats is not None:
                 self._stats.paused_s += max(inp.now_s - self._paused_at, 0.0)
             if goal is not None:
-                return self._out(goal=self._new_goal(goal.pose, goal.purpose))
+                return self._out(goal=self._new_goal(goal.pose, goal.purpose, goal.straight))
             return self._out()
         if inp.estop and self.phase is not PatrolPhase.IDLE:
             self._paused_from = self.phase
@@ -309,7 +355,8 @@ class PatrolExecutive:
             self._stats = _PatrolStats(self._patrols, inp.now_s, inp.map_used)
             self._wp_index = 0
             self.phase = PatrolPhase.UNDOCKING
-            return self._out(goal=self._new_goal(self.config.undock_pose, "undock"))
+            return self._out(goal=self._new_goal(self.config.undock_pose, "undock",
+                                                 straight=True))
 
         st = self._stats
         assert st is not None
@@ -322,7 +369,8 @@ class PatrolExecutive:
                 st.missed += len(self.config.waypoints)
             self._wp_index = len(self.config.waypoints)
             self.phase = PatrolPhase.RETURNING
-            return self._out(cancel=True, goal=self._new_goal(self.config.dock_pose, "dock"))
+            return self._out(cancel=True,
+                             goal=self._new_goal(self.config.undock_pose, "pre-dock"))
 
         if nav is None or nav.outcome is NavOutcome.ACTIVE:
             return self._out()
@@ -340,5 +388,11 @@ class PatrolExecutive:
                 st.missed += 1
             self._wp_index += 1
             return self._out(goal=self._next_waypoint_or_home())
-        # RETURNING: done either way; a failed docking is left to the operator.
+        if self.phase is PatrolPhase.RETURNING:
+            # Dock from wherever the return ended: the straight move fails by itself
+            # if that is too far off the line.
+            self.phase = PatrolPhase.DOCKING
+            return self._out(goal=self._new_goal(self.config.dock_pose, "dock", straight=True))
+        # DOCKING: done either way; a failed docking is left to the operator.
+        st.docked = ok
         return self._finish(inp.now_s)

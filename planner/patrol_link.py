@@ -10,6 +10,9 @@ between it and the messages, as one event-in, outputs-out step:
 * **NavStatus → NavResult.** SUCCEEDED and FAILED end a goal, any other state leaves it
   active. A goal that fails for a reason of planning (:data:`PLANNING_FAILURES`; not
   ``stuck``) counts as one planning failure of the patrol.
+* **The patrol map's fate.** A patrol's report waits, up to ``report_wait_s``, for the
+  map server's verdict on that patrol's map (``{ns}/map/events``, matched by the map's
+  stamp, which is the patrol's end) and then carries it.
 * **PatrolState.** The phase as ``PatrolState.state``'s number (:data:`PHASE_STATE`),
   the patrol id (patrols reported so far, plus the one running), ``mapping``; sent on
   every change and every ``state_period_s``.
@@ -20,7 +23,7 @@ Times are seconds of the node's clock; poses ``(x_m, y_m, yaw_rad)`` in the map 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from planner.navigator import NavFailure, NavState
 from planner.patrol import (
@@ -38,6 +41,7 @@ __all__ = [
     "PHASE_STATE",
     "PLANNING_FAILURES",
     "GoalMessage",
+    "MapEvent",
     "NavStatusIn",
     "PatrolLink",
     "PatrolLinkOutput",
@@ -59,6 +63,7 @@ PHASE_STATE = {
     PatrolPhase.UNDOCKING: 1,
     PatrolPhase.PATROLLING: 2,
     PatrolPhase.RETURNING: 3,
+    PatrolPhase.DOCKING: 4,
     PatrolPhase.PAUSED: 5,
 }
 _NS_PER_S = 1_000_000_000
@@ -87,10 +92,21 @@ class GoalMessage:
     pose: Pose2D
     cancel: bool
     purpose: str
+    straight: bool = False  # a straight move: frame ``dock``
 
     @property
     def goal_id(self) -> str:
         return goal_id(self.stamp_ns)
+
+
+@dataclass(frozen=True)
+class MapEvent:
+    """One ``{ns}/map/events`` sample: the judged map's stamp and the verdict."""
+
+    map_stamp_s: float
+    accepted: bool
+    score: float
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -105,15 +121,19 @@ class PatrolLinkOutput:
     executive: PatrolOutput
     goals: tuple[GoalMessage, ...]  # to send in this order (a cancel before a new goal)
     state: PatrolStateMessage | None  # to publish now
-    report: PatrolReport | None
+    report: PatrolReport | None  # to publish now (held until its map is judged)
 
 
 class PatrolLink:
     """See the module docstring. Call :meth:`step` at any rate, from one thread."""
 
-    def __init__(self, config: PatrolConfig, state_period_s: float = 1.0) -> None:
+    def __init__(self, config: PatrolConfig, state_period_s: float = 1.0,
+                 report_wait_s: float = 60.0) -> None:
         self.executive = PatrolExecutive(config)
         self.state_period_s = state_period_s
+        self.report_wait_s = report_wait_s
+        self._held: tuple[PatrolReport, float] | None = None  # report, deadline
+        self._events: list[MapEvent] = []
         self.reports = 0
         self._current: tuple[str, int] | None = None  # goal_id, the executive's goal id
         self._last_stamp_ns = -1
@@ -153,11 +173,18 @@ class PatrolLink:
     ) -> PatrolLinkOutput:
         out = self.executive.step(PatrolInput(now_s, pose, battery_fraction, estop,
                                               self.nav_result(status), map_used))
+        if out.report is not None:
+            # The previous report goes out now, whatever became of its map.
+            ready = self._release(now_s, force=True)
+            self._held = (out.report, now_s + self.report_wait_s)
+        else:
+            ready = self._release(now_s)
         goals: list[GoalMessage] = []
         if out.cancel:
             goals.append(GoalMessage(self.stamp(now_s), (0.0, 0.0, 0.0), True, "cancel"))
         if out.goal is not None:
-            g = GoalMessage(self.stamp(now_s), out.goal.pose, False, out.goal.purpose)
+            g = GoalMessage(self.stamp(now_s), out.goal.pose, False, out.goal.purpose,
+                            out.goal.straight)
             self._current = (g.goal_id, out.goal.goal_id)
             goals.append(g)
         if out.report is not None:
@@ -167,4 +194,25 @@ class PatrolLink:
         due = state != self._last_state or now_s - self._last_state_t >= self.state_period_s
         if due:
             self._last_state, self._last_state_t = state, now_s
-        return PatrolLinkOutput(out, tuple(goals), state if due else None, out.report)
+        return PatrolLinkOutput(out, tuple(goals), state if due else None, ready)
+
+    def on_map_event(self, event: MapEvent) -> None:
+        """A verdict of the map server (any patrol's; the held report takes its own)."""
+        self._events = [*self._events[-15:], event]
+
+    def _release(self, now_s: float, force: bool = False) -> PatrolReport | None:
+        if self._held is None:
+            return None
+        report, deadline = self._held
+        mine = [e for e in self._events if abs(e.map_stamp_s - report.end_s) < 1e-3]
+        if mine:
+            e = mine[-1]
+            report = replace(report, patrol_map_judged=True, patrol_map_accepted=e.accepted,
+                             patrol_map_score=e.score, patrol_map_result=e.reason)
+        elif not (force or now_s >= deadline or now_s < report.end_s):
+            return None
+        elif not mine:
+            report = replace(report, patrol_map_result="no verdict on the patrol map "
+                             f"within {self.report_wait_s:.0f} s")
+        self._held = None
+        return report

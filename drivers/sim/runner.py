@@ -28,6 +28,9 @@ class RunnerConfig:
         real_time_factor: sim seconds per wall second.
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
         warp_idle_s: sim seconds of docked idleness before a warp.
+        warp_align_s: when > 0, a warp ends at the next multiple of this in the world's
+            local time (at most ``warp_when_docked_s`` ahead), so that a patrol scheduled
+            on the hour starts on the hour.
         laser_drop_period_s: sim seconds between laser client drops (0: never).
         report_period_s: wall seconds between real-time-factor reports.
         max_lag_s: sim seconds behind schedule after which the schedule is re-anchored.
@@ -37,6 +40,7 @@ class RunnerConfig:
     real_time_factor: float = 1.0
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
+    warp_align_s: float = 0.0
     laser_drop_period_s: float = 0.0
     report_period_s: float = 10.0
     max_lag_s: float = 1.0
@@ -45,8 +49,9 @@ class RunnerConfig:
     def __post_init__(self) -> None:
         if not self.real_time_factor > 0:
             raise ValueError("real_time_factor must be positive")
-        if self.warp_when_docked_s < 0 or self.laser_drop_period_s < 0:
-            raise ValueError("warp_when_docked_s and laser_drop_period_s must be >= 0")
+        if min(self.warp_when_docked_s, self.laser_drop_period_s, self.warp_align_s) < 0:
+            raise ValueError("warp_when_docked_s, warp_align_s and laser_drop_period_s "
+                             "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -104,8 +109,15 @@ class SimRunner:
             return 0.0
         if self._idle_since is None:
             self._idle_since = r.t_s
-        if r.t_s - self._idle_since >= cfg.warp_idle_s and r.warp(cfg.warp_when_docked_s):
-            self.warps += 1
-            self._idle_since = r.t_s
-            return cfg.warp_when_docked_s
-        return 0.0
+        if r.t_s - self._idle_since < cfg.warp_idle_s:
+            return 0.0
+        jump = cfg.warp_when_docked_s
+        if cfg.warp_align_s > 0:
+            local = r.t_s + r.world.utc_offset_s
+            to_boundary = cfg.warp_align_s - (local % cfg.warp_align_s)
+            jump = min(jump, to_boundary)
+        if jump <= 0 or not r.warp(jump):
+            return 0.0
+        self.warps += 1
+        self._idle_since = r.t_s
+        return jump

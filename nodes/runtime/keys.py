@@ -58,6 +58,9 @@ GROUND_TRUTH = Topic("ground_truth", "geometry_msgs/msg/PoseStamped")
 
 #: A goal on ``{ns}/goal`` whose header frame is this cancels the current goal.
 CANCEL_FRAME = "cancel"
+#: A goal in this frame is a pose in the map frame reached by a straight move, not a
+#: plan: the last metre onto the charger, or off it (:mod:`planner.straight`).
+DOCK_FRAME = "dock"
 
 MAP_PREDICT = Service("map/predict", None, "nav_msgs/msg/OccupancyGrid")
 MAP_INTEGRATE = Service("map/integrate", "nav_msgs/msg/OccupancyGrid", own_type("IntegrationResult"))

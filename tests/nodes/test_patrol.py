@@ -15,7 +15,7 @@ import zenoh
 from nodes.patrol import PatrolNode, PatrolNodeConfig
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
-from nodes.runtime.keys import CANCEL_FRAME
+from nodes.runtime.keys import CANCEL_FRAME, DOCK_FRAME
 from nodes.runtime.messages import goal_id_of
 
 NS = "t"
@@ -109,7 +109,8 @@ def _get(q: queue.Queue[Any], pred: Callable[[Any], bool], timeout_s: float = 10
 
 @pytest.fixture
 def cfg() -> PatrolNodeConfig:
-    return PatrolNodeConfig(waypoints=WAYPOINTS, step_period_s=0.05)  # the robot's dock: DOCK
+    # The robot's dock: DOCK. No map server here: reports go out after a short wait.
+    return PatrolNodeConfig(waypoints=WAYPOINTS, step_period_s=0.05, report_wait_s=0.5)
 
 
 def _start(stack: StackConfig, cfg: PatrolNodeConfig, nav: FakeNavigator) -> PatrolNode:
@@ -141,7 +142,8 @@ def test_patrol_visits_skips_failed_waypoint_docks_and_reports(
         report = _get(nav.reports, lambda m: True, timeout_s=20.0)
         assert report.patrol_id == 1
         assert (report.waypoints_visited, report.waypoints_missed) == (2, 1)
-        assert report.recovery_events == 5  # undock, 3 waypoints, dock: one each
+        assert report.recovery_events == 6  # undock, 3 waypoints, pre-dock, dock: one each
+        assert report.docked and not report.patrol_map_judged
         assert report.planning_failures == 1  # the no_path waypoint
         # Out to x = 4 and back (the dock pose may be published before the node listens).
         assert 2 * (4.0 - 1.15) - 0.01 <= report.distance_m <= 2 * (4.0 - 0.55) + 0.01
@@ -152,7 +154,9 @@ def test_patrol_visits_skips_failed_waypoint_docks_and_reports(
         while not nav.goals.empty():
             sent.append(nav.goals.get_nowait())
         xs = [round(g.pose.position.x, 2) for g in sent]
-        assert xs == [1.15, 2.0, 3.0, 4.0, 0.55]
+        assert xs == [1.15, 2.0, 3.0, 4.0, 1.15, 0.55]
+        # Off the charger and onto it: straight moves; the rest: plans.
+        assert [g.header.frame_id for g in sent] == ["dock", "map", "map", "map", "map", "dock"]
         assert len({goal_id_of(g) for g in sent}) == len(sent)
     finally:
         node.close()
@@ -165,21 +169,25 @@ def test_low_battery_goes_home_and_estop_pauses(
     node = _start(stack, cfg, nav)
     try:
         undock = _get(nav.goals, lambda m: True)
-        assert undock.header.frame_id == "map"
+        assert undock.header.frame_id == DOCK_FRAME
         nav.estop(True)
         _get(nav.goals, lambda m: m.header.frame_id == CANCEL_FRAME)
         assert _get(nav.states, lambda m: m.state == 5).mapping  # PAUSED, still mapping
         nav.estop(False)
-        again = _get(nav.goals, lambda m: m.header.frame_id == "map")
+        again = _get(nav.goals, lambda m: m.header.frame_id == DOCK_FRAME)
         assert again.pose.position.x == pytest.approx(undock.pose.position.x)
         assert goal_id_of(again) != goal_id_of(undock)
         nav.battery(0.1)
         home = _get(nav.goals, lambda m: m.header.frame_id == "map")
-        assert home.pose.position.x == pytest.approx(DOCK[0])
+        assert home.pose.position.x == pytest.approx(undock.pose.position.x)  # the pre-dock pose
         _get(nav.states, lambda m: m.state == 3)  # RETURNING
         nav.hold.clear()
         nav._on_goal(type("S", (), {"payload": type("P", (), {
             "to_bytes": lambda self: messages.encode(home, keys.GOAL.msgtype)})()})())
+        dock = _get(nav.goals, lambda m: m.header.frame_id == DOCK_FRAME)
+        assert dock.pose.position.x == pytest.approx(DOCK[0])
+        nav._on_goal(type("S", (), {"payload": type("P", (), {
+            "to_bytes": lambda self: messages.encode(dock, keys.GOAL.msgtype)})()})())
         report = _get(nav.reports, lambda m: True)
         assert report.waypoints_missed == 3 and report.waypoints_visited == 0
     finally:

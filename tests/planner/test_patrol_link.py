@@ -12,6 +12,7 @@ from planner.patrol import NavOutcome, PatrolConfig, PatrolPhase, PatrolSchedule
 from planner.patrol_link import (
     PHASE_STATE,
     PLANNING_FAILURES,
+    MapEvent,
     NavStatusIn,
     PatrolLink,
     goal_id,
@@ -67,14 +68,29 @@ def test_a_patrol_on_the_wire() -> None:
     assert wp0.purpose == "waypoint 0" and wp0.stamp_ns > undock.stamp_ns
     assert out.state is not None and out.state.state == PHASE_STATE[PatrolPhase.PATROLLING]
     wp1 = link.step(t + 2.0, status=_done(wp0.goal_id, "no_path")).goals[0]
-    dock = link.step(t + 3.0, status=_done(wp1.goal_id, "stuck", recoveries=3)).goals[0]
-    assert dock.purpose == "dock" and dock.pose == DOCK
+    predock = link.step(t + 3.0, status=_done(wp1.goal_id, "stuck", recoveries=3)).goals[0]
+    assert predock.purpose == "pre-dock" and predock.pose == undock.pose
+    assert not predock.straight and undock.straight
+    out = link.step(t + 3.5, status=_done(predock.goal_id))
+    (dock,) = out.goals
+    assert dock.purpose == "dock" and dock.pose == DOCK and dock.straight
+    assert out.state is not None and out.state.state == PHASE_STATE[PatrolPhase.DOCKING]
     out = link.step(t + 4.0, status=_done(dock.goal_id))
-    report = out.report
-    assert report is not None and out.executive.phase is PatrolPhase.IDLE
+    # The report waits for the map server's verdict on this patrol's map.
+    assert out.report is None and out.executive.phase is PatrolPhase.IDLE
+    assert out.executive.report is not None
+    end = out.executive.report.end_s
+    link.on_map_event(MapEvent(end - 600.0, True, 0.01, "an older patrol's map"))
+    assert link.step(t + 5.0).report is None
+    link.on_map_event(MapEvent(end, False, 0.42, "anomalous"))
+    report = link.step(t + 6.0).report
+    assert report is not None and report.patrol_map_judged and not report.patrol_map_accepted
+    assert report.patrol_map_score == 0.42 and report.patrol_map_result == "anomalous"
     assert report.planning_failures == 1 and report.recovery_events == 5
     assert (report.waypoints_visited, report.waypoints_missed) == (0, 2)
+    assert report.docked
     assert out.state is not None and (out.state.patrol_id, out.state.state) == (1, 0)
+    assert link.step(t + 7.0).report is None  # sent once
     assert not out.state.mapping
 
 
@@ -112,3 +128,20 @@ def test_state_is_sent_on_change_and_every_state_period(gaps: list[float]) -> No
         assert sent == (i == 0 or t - last_sent >= 1.0)
         if sent:
             last_sent = t
+
+
+def test_a_report_without_a_verdict_goes_out_after_the_wait() -> None:
+    link = PatrolLink(_link().executive.config, report_wait_s=30.0)
+    t = MONDAY_9
+    goal = link.step(t, pose=DOCK, battery_fraction=0.9).goals[0]
+    for k in range(20):
+        out = link.step(t + 1.0 + k, status=_done(goal.goal_id))
+        if out.goals:
+            goal = out.goals[0]
+        if out.executive.report is not None:
+            break
+    end = out.executive.report.end_s
+    assert link.step(end + 29.0).report is None
+    late = link.step(end + 30.0).report
+    assert late is not None and not late.patrol_map_judged
+    assert "no verdict" in late.patrol_map_result

@@ -101,8 +101,9 @@ def test_full_patrol_with_a_skipped_waypoint() -> None:
     assert out.goal is not None and out.goal.purpose == "undock"
     g = out.goal
     purposes = []
-    poses = [(0.6, 0.0, 0.0), (2.0, 0.0, 0.0), (3.0, 0.0, 0.0), (6.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
-    results = [True, True, False, True, True]
+    poses = [(0.6, 0.0, 0.0), (2.0, 0.0, 0.0), (3.0, 0.0, 0.0), (6.0, 0.0, 0.0), (0.6, 0.0, 0.0),
+             (0.0, 0.0, 0.0)]
+    results = [True, True, False, True, True, True]
     for k, (pose, ok) in enumerate(zip(poses, results, strict=True)):
         t += 10
         # An ACTIVE status first: nothing happens.
@@ -114,13 +115,13 @@ def test_full_patrol_with_a_skipped_waypoint() -> None:
         if out.goal is not None:
             purposes.append(out.goal.purpose)
             g = out.goal
-    assert purposes == ["waypoint 0", "waypoint 1", "waypoint 2", "dock"]
+    assert purposes == ["waypoint 0", "waypoint 1", "waypoint 2", "pre-dock", "dock"]
     rep = out.report
-    assert rep is not None and out.phase is PatrolPhase.IDLE
+    assert rep is not None and out.phase is PatrolPhase.IDLE and rep.docked
     assert rep.waypoints_visited == 2 and rep.waypoints_missed == 1
-    assert rep.recovery_events == 2 and rep.planning_failures == 1
+    assert rep.recovery_events == 3 and rep.planning_failures == 1
     assert rep.map_used == "fremen@t"
-    assert math.isclose(rep.distance_m, 0.6 + 1.4 + 1.0 + 3.0 + 6.0)
+    assert math.isclose(rep.distance_m, 0.6 + 1.4 + 1.0 + 3.0 + 5.4 + 0.6)
     assert rep.average_speed_mps > 0 and rep.end_s > rep.start_s
     # Not due again until the period has passed.
     assert ex.step(PatrolInput(t + 20, pose=(0.0, 0.0, 0.0))).goal is None
@@ -142,11 +143,13 @@ def test_low_battery_goes_home_and_estop_pauses() -> None:
     assert resumed.goal.goal_id != g.goal_id
     home = ex.step(PatrolInput(t + 21, battery_fraction=0.1))
     assert home.phase is PatrolPhase.RETURNING and home.cancel
-    assert home.goal is not None and home.goal.purpose == "dock"
+    assert home.goal is not None and home.goal.purpose == "pre-dock"
     # A late status for the cancelled goal is ignored.
     assert ex.step(PatrolInput(t + 22, nav=_done(resumed.goal.goal_id, True))).report is None
-    end = ex.step(PatrolInput(t + 30, nav=_done(home.goal.goal_id)))
-    assert end.report is not None
+    dock = ex.step(PatrolInput(t + 30, nav=_done(home.goal.goal_id)))
+    assert dock.phase is PatrolPhase.DOCKING and dock.goal is not None and dock.goal.straight
+    end = ex.step(PatrolInput(t + 40, nav=_done(dock.goal.goal_id, False)))
+    assert end.report is not None and not end.report.docked
     assert end.report.low_battery and end.report.waypoints_missed == 3 and end.report.estops == 1
 
 
@@ -156,3 +159,17 @@ def test_no_start_on_low_battery_or_estop() -> None:
     assert ex.step(PatrolInput(t, battery_fraction=0.3)).goal is None
     assert ex.step(PatrolInput(t, estop=True)).goal is None
     assert ex.step(PatrolInput(t, battery_fraction=None)).goal is not None
+
+
+def test_a_schedule_of_times_of_day_starts_once_per_slot() -> None:
+    sched = PatrolSchedule(weekdays=(0, 1, 2, 3, 4), times_h=(6.5, 15.0), grace_s=1800.0)
+    assert sched.slot(MONDAY_6, 0.0) is None
+    assert sched.slot(MONDAY_6 + 1800.0, 0.0) == MONDAY_6 + 1800.0
+    assert sched.is_due(MONDAY_6 + 1900.0, None)
+    assert not sched.is_due(MONDAY_6 + 1900.0, MONDAY_6 + 1850.0)  # started in this slot
+    assert not sched.is_due(MONDAY_6 + 1800.0 + 1800.0, None)  # the grace window is over
+    assert sched.is_due(MONDAY_6 + 9 * 3600.0 + 60.0, MONDAY_6 + 1850.0)  # 15:01
+    saturday = MONDAY_6 + 5 * 86400.0 + 1800.0
+    assert not sched.is_due(saturday, None)
+    # A time zone an hour east: 06:30 local is 05:30 UTC.
+    assert sched.slot(MONDAY_6 + 1800.0 - 3600.0, 3600.0) == MONDAY_6 + 1800.0 - 3600.0

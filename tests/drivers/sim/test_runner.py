@@ -23,6 +23,21 @@ def test_follows_the_wall_clock_at_the_real_time_factor() -> None:
     assert run.tick(101.0).t_s == pytest.approx(t0 + 2.0)
 
 
+def test_aligned_warps_end_on_the_hour_of_local_time() -> None:
+    r = robot()
+    cfg = RunnerConfig(warp_when_docked_s=7200.0, warp_idle_s=2.0, warp_align_s=3600.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    ends = []
+    for k in range(1, 40):
+        tick = run.tick(0.5 * k)
+        if tick.warped_s:
+            ends.append(tick.t_s)
+    assert len(ends) >= 2
+    local = [t + r.world.utc_offset_s for t in ends]
+    assert all(abs(t % 3600.0) < 1e-6 or abs(t % 3600.0 - 3600.0) < 1e-6 for t in local)
+    assert all(b - a == pytest.approx(3600.0) for a, b in zip(ends, ends[1:], strict=False))
+
+
 def test_falling_behind_re_anchors_instead_of_spiralling() -> None:
     r = robot()
     t0 = r.t_s

@@ -1,0 +1,178 @@
+"""A straight move: onto the charger and off it, where a costmap cannot plan.
+
+The charger is furniture: a costmap inflated by the robot's radius makes the dock pose
+itself lethal (a SCITOS-G5 on its charger stands 8 cm from it), so a planner asked to
+leave the dock fails ``start_occupied`` and one asked to reach it fails
+``goal_occupied``, more so as soon as the pose estimate is a few centimetres off. Like
+any docking routine, the last metre is therefore a straight move along the line from
+where the robot is to the goal: forward or in reverse, whichever needs less turning,
+with the heading and the lateral offset corrected on the way, then a turn on the spot to
+the goal's heading. The live scan guards the way when moving forward (the laser looks
+forward); backing onto the charger, the bumper does.
+
+Poses are ``(x_m, y_m, yaw_rad)`` in the map frame; time is seconds of the caller's clock.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.seams import Scan
+
+__all__ = ["StraightMove", "StraightMoveConfig", "StraightStep"]
+
+Pose2D = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class StraightMoveConfig:
+    """How a straight move drives.
+
+    Attributes:
+        speed_mps: cruise speed along the line (either direction).
+        yaw_rate_radps: turning speed on the spot.
+        position_tolerance_m, yaw_tolerance_rad: done within these of the goal.
+        heading_gain: rad/s of turn per rad of heading error (plus the lateral term).
+        lateral_gain: rad of heading correction per m off the line.
+        max_lateral_error_m: further off the line than this, the move fails (``stuck``).
+        clearance_m: moving forward, an obstacle in the swept corridor nearer than this
+            beyond the robot's radius stops the robot.
+        timeout_s: the move fails (``stuck``) if not done in this long.
+        slow_down_m: within this of the goal the speed falls linearly to a third.
+    """
+
+    speed_mps: float = 0.15
+    yaw_rate_radps: float = 0.5
+    position_tolerance_m: float = 0.03
+    yaw_tolerance_rad: float = 0.05
+    heading_gain: float = 1.5
+    lateral_gain: float = 2.0
+    max_lateral_error_m: float = 0.3
+    clearance_m: float = 0.05
+    timeout_s: float = 30.0
+    slow_down_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("speed_mps", "yaw_rate_radps", "position_tolerance_m",
+                     "yaw_tolerance_rad", "heading_gain", "max_lateral_error_m", "timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive")
+        if self.lateral_gain < 0 or self.clearance_m < 0 or self.slow_down_m < 0:
+            raise ValueError("lateral_gain, clearance_m and slow_down_m must be >= 0")
+
+
+class _Phase(enum.Enum):
+    ALIGN = "align"
+    DRIVE = "drive"
+    TURN = "turn"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class StraightStep:
+    """One step's command (m/s, rad/s); ``done``; ``failure`` ("" or ``stuck``)."""
+
+    v_mps: float
+    w_radps: float
+    done: bool = False
+    failure: str = ""
+    message: str = ""
+
+
+def _wrap(a: float) -> float:
+    return math.remainder(a, 2.0 * math.pi)
+
+
+class StraightMove:
+    """Drive from ``start`` to ``goal`` along the line between them (see the module).
+
+    Args:
+        config: speeds, tolerances and limits.
+        start, goal: poses (map frame).
+        robot_radius_m: the round base's radius, for the forward clearance check.
+        now_s: the time the move starts.
+    """
+
+    def __init__(self, config: StraightMoveConfig, start: Pose2D, goal: Pose2D,
+                 robot_radius_m: float, now_s: float) -> None:
+        self.config = config
+        self.start = start
+        self.goal = goal
+        self.radius_m = robot_radius_m
+        self.started_s = now_s
+        dx, dy = goal[0] - start[0], goal[1] - start[1]
+        self.length_m = math.hypot(dx, dy)
+        self.line_yaw = math.atan2(dy, dx) if self.length_m > 1e-9 else start[2]
+        # Reverse when facing away from the goal saves a half turn on the spot.
+        self.reverse = abs(_wrap(self.line_yaw - start[2])) > math.pi / 2
+        self.phase = _Phase.TURN if self.length_m <= config.position_tolerance_m else _Phase.ALIGN
+
+    def _drive_yaw(self) -> float:
+        return _wrap(self.line_yaw + (math.pi if self.reverse else 0.0))
+
+    def _along_and_across(self, pose: Pose2D) -> tuple[float, float]:
+        """Distance still to go along the line (m), and the signed offset left of it."""
+        c, s = math.cos(self.line_yaw), math.sin(self.line_yaw)
+        rx, ry = pose[0] - self.start[0], pose[1] - self.start[1]
+        return self.length_m - (rx * c + ry * s), -rx * s + ry * c
+
+    def _blocked(self, pose: Pose2D, remaining_m: float, scan: Scan | None) -> bool:
+        if self.reverse or scan is None or remaining_m <= 0:
+            return False
+        r = np.asarray(scan.ranges_m, dtype=float)
+        ok = np.isfinite(r) & (r > scan.range_min_m)
+        if not ok.any():
+            return False
+        lx, ly, lyaw = scan.laser_pose
+        a = np.asarray(scan.angles_rad, dtype=float)[ok] + lyaw
+        # Hit points in base_link, then their distance along and across the heading.
+        x = lx + r[ok] * np.cos(a)
+        y = ly + r[ok] * np.sin(a)
+        width = self.radius_m + self.config.clearance_m
+        ahead = (x > 0) & (x < remaining_m + width) & (np.abs(y) < width)
+        return bool(ahead.any())
+
+    def step(self, pose: Pose2D, now_s: float, scan: Scan | None = None) -> StraightStep:
+        cfg = self.config
+        if self.phase is _Phase.DONE:
+            return StraightStep(0.0, 0.0, done=True)
+        if now_s - self.started_s > cfg.timeout_s:
+            return StraightStep(0.0, 0.0, failure="stuck",
+                                message=f"straight move not done in {cfg.timeout_s:.0f} s")
+        if self.phase is _Phase.ALIGN:
+            err = _wrap(self._drive_yaw() - pose[2])
+            if abs(err) <= cfg.yaw_tolerance_rad:
+                self.phase = _Phase.DRIVE
+            else:
+                return StraightStep(0.0, math.copysign(cfg.yaw_rate_radps, err),
+                                    message="aligning with the line")
+        if self.phase is _Phase.DRIVE:
+            remaining, across = self._along_and_across(pose)
+            if abs(across) > cfg.max_lateral_error_m:
+                return StraightStep(0.0, 0.0, failure="stuck",
+                                    message=f"{abs(across):.2f} m off the straight line")
+            if remaining <= cfg.position_tolerance_m:
+                self.phase = _Phase.TURN
+            elif self._blocked(pose, remaining, scan):
+                return StraightStep(0.0, 0.0, message="waiting: something is in the way")
+            else:
+                direction = -1.0 if self.reverse else 1.0
+                speed = cfg.speed_mps
+                if cfg.slow_down_m > 0 and remaining < cfg.slow_down_m:
+                    speed *= 1.0 / 3.0 + (2.0 / 3.0) * remaining / cfg.slow_down_m
+                # Steer back onto the line. The same heading correction serves both
+                # directions: reversing, the robot moves opposite to its heading.
+                want = self._drive_yaw() - math.atan(cfg.lateral_gain * across)
+                w = cfg.heading_gain * _wrap(want - pose[2])
+                w = max(-cfg.yaw_rate_radps, min(cfg.yaw_rate_radps, w))
+                return StraightStep(direction * speed, w, message="driving straight")
+        err = _wrap(self.goal[2] - pose[2])
+        if abs(err) <= cfg.yaw_tolerance_rad:
+            self.phase = _Phase.DONE
+            return StraightStep(0.0, 0.0, done=True, message="arrived")
+        return StraightStep(0.0, math.copysign(cfg.yaw_rate_radps, err),
+                            message="turning to the goal's heading")

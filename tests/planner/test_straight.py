@@ -1,0 +1,88 @@
+"""The straight move onto and off the charger, on unicycle kinematics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.seams import Scan
+from planner.straight import StraightMove, StraightMoveConfig
+
+DT = 0.1
+CFG = StraightMoveConfig()
+
+
+def drive(move: StraightMove, pose: tuple[float, float, float], scan: Scan | None = None,
+          steps: int = 600) -> tuple[tuple[float, float, float], list, float]:
+    x, y, yaw = pose
+    t = 0.0
+    trace = []
+    for _ in range(steps):
+        s = move.step((x, y, yaw), t, scan)
+        trace.append(s)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * math.cos(yaw) * DT
+        y += s.v_mps * math.sin(yaw) * DT
+        yaw = math.remainder(yaw + s.w_radps * DT, 2 * math.pi)
+        t += DT
+    return (x, y, yaw), trace, t
+
+
+def test_docking_backs_onto_the_charger_without_turning_round() -> None:
+    dock, predock = (0.55, 9.75, 0.0), (1.15, 9.75, 0.0)
+    move = StraightMove(CFG, predock, dock, 0.35, 0.0)
+    assert move.reverse
+    end, trace, _ = drive(move, predock)
+    assert trace[-1].done
+    assert math.hypot(end[0] - dock[0], end[1] - dock[1]) <= CFG.position_tolerance_m + 0.02
+    assert abs(end[2]) <= CFG.yaw_tolerance_rad
+    assert all(s.v_mps <= 0.0 for s in trace)
+
+
+def test_undocking_drives_forward() -> None:
+    move = StraightMove(CFG, (0.55, 9.75, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
+    assert not move.reverse
+    end, trace, _ = drive(move, (0.55, 9.75, 0.0))
+    assert trace[-1].done and all(s.v_mps >= 0.0 for s in trace)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.2, 1.5), st.floats(-math.pi, math.pi), st.floats(-0.1, 0.1),
+       st.floats(-0.3, 0.3), st.booleans())
+def test_arrives_from_an_imperfect_start(length: float, line_yaw: float, lateral: float,
+                                         heading_error: float, backwards: bool) -> None:
+    goal = (0.0, 0.0, line_yaw)
+    sx = -length * math.cos(line_yaw) - lateral * math.sin(line_yaw)
+    sy = -length * math.sin(line_yaw) + lateral * math.cos(line_yaw)
+    yaw = line_yaw + heading_error + (math.pi if backwards else 0.0)
+    move = StraightMove(CFG, (sx, sy, line_yaw), goal, 0.35, 0.0)
+    end, trace, _ = drive(move, (sx, sy, yaw))
+    assert trace[-1].done, trace[-1].message
+    assert math.hypot(end[0], end[1]) <= CFG.position_tolerance_m + 0.02
+    assert abs(math.remainder(end[2] - line_yaw, 2 * math.pi)) <= CFG.yaw_tolerance_rad
+
+
+def _wall_ahead(distance_m: float) -> Scan:
+    angles = np.linspace(-2.0, 2.0, 81)
+    ranges = np.where(np.abs(angles) < 0.3, distance_m / np.cos(angles), np.inf)
+    return Scan(ranges, angles, (0.15, 0.0, 0.0), 0.05, 10.0)
+
+
+def test_forward_stops_for_what_the_laser_sees_and_times_out() -> None:
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (0.6, 0.0, 0.0), 0.35, 0.0)
+    end, trace, t = drive(move, (0.0, 0.0, 0.0), _wall_ahead(0.5))
+    assert trace[-1].failure == "stuck"
+    assert t >= CFG.timeout_s - DT and end[0] < 0.01
+    # Nothing in the corridor: it goes.
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (0.6, 0.0, 0.0), 0.35, 0.0)
+    assert drive(move, (0.0, 0.0, 0.0), _wall_ahead(3.0))[1][-1].done
+
+
+def test_far_off_the_line_is_a_failure() -> None:
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.35, 0.0)
+    s = move.step((0.5, 0.5, 0.0), 1.0)
+    assert s.failure == "stuck" and "off the straight line" in s.message
