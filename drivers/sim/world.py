@@ -171,8 +171,10 @@ def rasterise_segments(
 
     The grid follows ``nav_msgs/OccupancyGrid``: cell ``[row, col]`` covers
     ``x in [ox + col*res, ox + (col+1)*res)`` and ``y in [oy + row*res, ...)``, so row 0
-    is at the origin and the flat index is ``row * width + col``. Cells are half-open, so a
-    wall lying exactly on a cell boundary marks the cell above/right of it. Each segment is sampled
+    is at the origin and the flat index is ``row * width + col``. A wall lying exactly on
+    a cell boundary marks the cells on both sides of it: walls here have no thickness, and
+    marking only one side would put every such wall half a cell (2.5 cm at 5 cm) off, a
+    bias a localiser on the map then inherits. Each segment is sampled
     at a spacing of ``resolution_m / supersample``; a segment that only clips a cell's
     corner by less than that may miss it. ``background`` (shape ``shape_hw``) gives the
     values of untouched cells instead of free.
@@ -198,10 +200,27 @@ def rasterise_segments(
     s = seg[which]
     x = s[:, 0] + f * (s[:, 2] - s[:, 0])
     y = s[:, 1] + f * (s[:, 3] - s[:, 1])
-    col = np.floor((x - origin_xy[0]) / resolution_m).astype(np.int64)
-    row = np.floor((y - origin_xy[1]) / resolution_m).astype(np.int64)
-    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-    grid.reshape(-1)[row[inside] * w + col[inside]] = OCCUPIED
+    fx = (x - origin_xy[0]) / resolution_m
+    fy = (y - origin_xy[1]) / resolution_m
+    col = np.floor(fx).astype(np.int64)
+    row = np.floor(fy).astype(np.int64)
+    # Points on a cell boundary (to rounding) belong to the cells on both sides.
+    on_x = np.abs(fx - np.rint(fx)) < 1e-6
+    on_y = np.abs(fy - np.rint(fy)) < 1e-6
+    col_b = np.where(on_x, np.rint(fx).astype(np.int64) - 1, col)
+    row_b = np.where(on_y, np.rint(fy).astype(np.int64) - 1, row)
+    col_a = np.where(on_x, np.rint(fx).astype(np.int64), col)
+    row_a = np.where(on_y, np.rint(fy).astype(np.int64), row)
+    # On a corner (both boundaries), the two cells the point joins diagonally: a diagonal
+    # through a grid corner must not mark the other two.
+    corner = on_x & on_y
+    flat = grid.reshape(-1)
+    for r_, c_, keep in ((row_a, col_a, None), (row_b, col_b, None),
+                         (row_a, col_b, ~corner), (row_b, col_a, ~corner)):
+        inside = (r_ >= 0) & (r_ < h) & (c_ >= 0) & (c_ < w)
+        if keep is not None:
+            inside &= keep
+        flat[r_[inside] * w + c_[inside]] = OCCUPIED
     return grid
 
 

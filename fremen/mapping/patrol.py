@@ -96,6 +96,12 @@ class PatrolMapperConfig:
         initial_pose: bootstrap mode: base_link's first pose in the map frame.
         bootstrap_match: bootstrap mode: the scan matcher.
         bootstrap_min_score: bootstrap mode: matches below this keep the odometry.
+        pose_faults: fault injection, for testing the gate (§III-C) on the live stack: for
+            each listed patrol id, the localiser's poses as this mapper sees them are
+            knocked by ``(dx_m, dy_m, dyaw_rad)`` in the robot's frame at the first pose
+            of that patrol, as if the localiser had jumped there and tracked on from the
+            wrong pose: the patrol map is built misregistered, while the robot itself
+            navigates on the true estimate.
     """
 
     mode: Literal["patrol", "bootstrap"] = "patrol"
@@ -119,6 +125,7 @@ class PatrolMapperConfig:
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     bootstrap_match: ScanMatchConfig = field(default_factory=ScanMatchConfig)
     bootstrap_min_score: float = 0.2
+    pose_faults: dict[int, tuple[float, float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode == "bootstrap" and self.shape_hw is None:
@@ -205,6 +212,8 @@ class _Run:
     boot: BootstrapMapper | None = None
     last_insert: FloatArray | None = None  # pose (patrol) or odometry (bootstrap)
     ended_s: float | None = None
+    fault: FloatArray | None = None  # the injected pose error; applied about ``fault_at``
+    fault_at: FloatArray | None = None
 
     @property
     def occupancy(self) -> OccupancyMapper | None:
@@ -289,6 +298,12 @@ class PatrolMapper:
         if isinstance(odom, Drop):
             out.drop("pose_without_odom", odom.detail)
             return out
+        run = self._run
+        if run is not None and run.fault is not None:
+            if run.fault_at is None:
+                run.fault_at = p.copy()
+            # P0 ⊕ E ⊕ P0⁻¹ ⊕ p: the pose error E, made at P0, carried rigidly.
+            p = compose(compose(run.fault_at, run.fault), relative(run.fault_at, p))
         self.map_odom.add(t_s, map_to_odom(p, odom.pose))
         return out
 
@@ -353,6 +368,10 @@ class PatrolMapper:
             out.drop("patrol_interrupted", f"patrol {self._ending.patrol_id}")
             self._ending = None
         run = _Run(patrol_id, t_s)
+        if patrol_id in self.config.pose_faults:
+            run.fault = np.asarray(self.config.pose_faults[patrol_id], dtype=float)
+            out.warning(f"patrol {patrol_id}: fault injection, poses knocked by "
+                        f"{tuple(round(float(v), 3) for v in run.fault)}")
         if self.config.mode == "bootstrap" and self._geometry is not None:
             cfg = self.config
             run.boot = BootstrapMapper(

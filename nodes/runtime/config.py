@@ -76,7 +76,14 @@ def _coerce(tp: Any, value: Any, where: str, source: str) -> Any:
     if origin in (dict, Mapping) or tp is dict:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{source}: {where} must be a mapping, got {value!r}")
+        kt = args[0] if len(args) == 2 else str
         vt = args[1] if len(args) == 2 else Any
+        if kt is int:
+            # YAML keys such as ``3:`` arrive as int; quoted ones as strings of digits.
+            bad = [k for k in value if isinstance(k, bool) or not str(k).lstrip("-").isdigit()]
+            if bad:
+                raise ConfigError(f"{source}: {where} keys must be integers, got {bad[0]!r}")
+            return {int(k): _coerce(vt, v, f"{where}.{k}", source) for k, v in value.items()}
         return {str(k): _coerce(vt, v, f"{where}.{k}", source) for k, v in value.items()}
     if tp is bool:
         if not isinstance(value, bool):

@@ -145,7 +145,12 @@ def test_rasterise_diagonal_and_origin_literal() -> None:
 
 
 def test_rasterise_vertical_thin_grid_literal() -> None:
+    # x = 1.25 is the boundary of columns 4 and 5: a wall there marks both.
     grid = rasterise_segments([[1.25, 0.1, 1.25, 0.9]], 0.25, (0.0, 0.0), (4, 6))
+    expected = np.zeros((4, 6), dtype=np.int8)
+    expected[:, 4:6] = 100
+    np.testing.assert_array_equal(grid, expected)
+    grid = rasterise_segments([[1.3, 0.1, 1.3, 0.9]], 0.25, (0.0, 0.0), (4, 6))
     expected = np.zeros((4, 6), dtype=np.int8)
     expected[:, 5] = 100
     np.testing.assert_array_equal(grid, expected)
@@ -167,8 +172,9 @@ def test_world_rasterise(world: World) -> None:
     assert cell(5.0, 9.75) == 0  # corridor
     assert cell(world.dock.x_m, world.dock.y_m) == 0
     assert cell(5.05, 9.0) == OCCUPIED  # corridor's south wall
-    # A wall exactly on a cell boundary falls in the cell above it (half-open cells).
-    assert cell(40.05, 5.05) == OCCUPIED and cell(39.95, 5.05) == 0
+    # A wall exactly on a cell boundary marks the cells on both sides, not one further.
+    assert cell(40.05, 5.05) == OCCUPIED and cell(39.95, 5.05) == OCCUPIED
+    assert cell(39.85, 5.05) == 0
     # Closed cupboard fronts appear in the raster exactly when the door is shut.
     states = world.state_at(t).doors_open
     for i in range(8):

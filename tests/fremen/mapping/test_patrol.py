@@ -196,3 +196,46 @@ def test_bootstrap_mode_maps_from_odometry_on_its_own_geometry() -> None:
     core.on_odom(_sample(6.0, False, np.zeros(3)))
     pm = core.tick().patrol_map
     assert pm is not None and pm.geometry == GEO and pm.t_s == 6.0 and pm.patrol_id == 0
+
+
+def test_an_injected_pose_fault_misregisters_only_its_patrol() -> None:
+    import math
+
+    import numpy as np
+
+    from fremen.localisation.stamped import OdomSample
+    from fremen.mapping.patrol import PatrolMapper, PatrolMapperConfig
+
+    knock = (0.5, 0.0, math.radians(10.0))
+    m = PatrolMapper(PatrolMapperConfig(pose_faults={2: knock}))
+    for k in range(40):
+        m.on_odom(OdomSample(0.1 * k, np.array([0.0, 0.0, 0.0]), 0.0, 0.0))
+
+    def correction_at(t: float) -> np.ndarray:
+        m.on_pose(t, [1.0, 2.0, 0.0])
+        got = m.map_odom.at_or_before(t)
+        assert got is not None
+        return got[1]
+
+    m.on_patrol_state(1, True, 0.0)
+    np.testing.assert_allclose(correction_at(0.5), [1.0, 2.0, 0.0], atol=1e-12)
+    m.on_patrol_state(1, False, 1.0)
+    m.on_patrol_state(2, True, 1.5)
+    faulty = correction_at(2.0)
+    # Knocked 0.5 m along the robot's heading and 10 degrees about it.
+    np.testing.assert_allclose(faulty, [1.5, 2.0, math.radians(10.0)], atol=1e-12)
+    m.on_patrol_state(2, False, 2.5)
+    m.on_patrol_state(3, True, 3.0)
+    np.testing.assert_allclose(correction_at(3.5), [1.0, 2.0, 0.0], atol=1e-12)
+
+
+def test_pose_faults_load_from_yaml_keys() -> None:
+    from fremen.mapping.patrol import PatrolMapperConfig
+    from nodes.runtime.config import ConfigError, from_mapping
+
+    cfg = from_mapping(PatrolMapperConfig, {"pose_faults": {3: [0.5, 0.0, 0.17]}}, "x.yaml")
+    assert cfg.pose_faults == {3: (0.5, 0.0, 0.17)}
+    import pytest
+
+    with pytest.raises(ConfigError, match="keys must be integers"):
+        from_mapping(PatrolMapperConfig, {"pose_faults": {"third": [0, 0, 0]}}, "x.yaml")
