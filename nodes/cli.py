@@ -43,9 +43,13 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from nodes.apps.demo import run_demo
+    from nodes.apps.demo import DemoConfig, parse_failure, run_demo
 
-    return run_demo(Path(args.out), days=args.days)
+    faults = tuple(parse_failure(f) for f in args.inject_failure)
+    return run_demo(DemoConfig(out=Path(args.out), days=args.days,
+                               patrols_per_day=args.patrols_per_day, seed=args.seed,
+                               real_time_factor=args.rtf, listen=args.listen,
+                               inject_failure=faults))
 
 
 def cmd_map_import(args: argparse.Namespace) -> int:
@@ -203,9 +207,21 @@ def build_parser() -> argparse.ArgumentParser:
     node.add_argument("--config", required=True)
     node.set_defaults(func=cmd_node)
 
-    demo = sub.add_parser("demo", help="the simulated demo (embedded router, no robot)")
+    demo = sub.add_parser("demo", help="the live loop in simulation over simulated days "
+                          "(every node its own process, embedded router, no robot)")
     demo.add_argument("--out", default="out/demo")
-    demo.add_argument("--days", type=int, default=14)
+    demo.add_argument("--days", type=int, default=7)
+    demo.add_argument("--patrols-per-day", type=int, default=4)
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--rtf", type=float, default=12.0,
+                      help="the real-time factor the simulator aims at (the achieved one "
+                      "is measured and reported)")
+    demo.add_argument("--listen", default=None, metavar="ENDPOINT",
+                      help="the embedded router's endpoint, e.g. tcp/127.0.0.1:7447, so that "
+                      "an outside Zenoh client can watch (default: a free loopback port)")
+    demo.add_argument("--inject-failure", action="append", default=[], metavar="PATROL",
+                      help="build this patrol's map at a knocked pose (N, or "
+                      "N:dx_m,dy_m,dyaw_deg; default 0.5 m and 10 deg); repeatable")
     demo.set_defaults(func=cmd_demo)
 
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)

@@ -37,7 +37,7 @@ import enum
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -113,6 +113,10 @@ class OmplPlannerConfig:
         smooth, shortcut_iterations: post-processing.
         waypoint_spacing_m: the plan's waypoints are about this far apart.
         yaw_bins: SE(2) only: the footprint is rasterised for this many yaws.
+        start_escape_m: a start inside the inflated zone (the robot has been pushed, by
+            an avoidance or a person, nearer a wall than the costmap allows, though not
+            into it) is planned from the nearest valid point within this distance; the
+            plan begins with the short way out (0: fail ``start_occupied``).
         ompl_log_level: debug | info | warn | error | none.
     """
 
@@ -129,6 +133,7 @@ class OmplPlannerConfig:
     shortcut_iterations: int = 200
     waypoint_spacing_m: float = 0.1
     yaw_bins: int = 16
+    start_escape_m: float = 0.3
     # OMPL warns on every informed-planner query that a Python objective has no
     # cost-to-go function (the bindings cannot accept one), so default to errors only.
     ompl_log_level: str = "error"
@@ -142,6 +147,8 @@ class OmplPlannerConfig:
             raise ValueError("spacings must be positive")
         if self.yaw_bins < 1:
             raise ValueError("yaw_bins must be >= 1")
+        if self.start_escape_m < 0:
+            raise ValueError("start_escape_m must be >= 0")
 
 
 _LOG_LEVELS = {
@@ -551,7 +558,15 @@ class _OmplProblem:
         start = (float(start[0]), float(start[1]), float(start[2]))
         goal = (float(goal[0]), float(goal[1]), float(goal[2]))
         if not self.is_valid(start):
-            return PlanFailed(PlanFailure.START_OCCUPIED, f"start {start}")
+            escape = self._escape(start)
+            if escape is None:
+                return PlanFailed(PlanFailure.START_OCCUPIED, f"start {start}")
+            result = self.plan(escape, goal)
+            if isinstance(result, PlanFailed):
+                return result
+            return replace(result, waypoints=[start, *result.waypoints],
+                           length_m=result.length_m + math.dist(start[:2], escape[:2]),
+                           planning_time_s=time.perf_counter() - t0)
         if not self.is_valid(goal):
             return PlanFailed(PlanFailure.GOAL_OCCUPIED, f"goal {goal}")
         rs, cs, _ = self.costmap.world_to_cell(start[0], start[1])
@@ -596,6 +611,32 @@ class _OmplProblem:
             planning_time_s=time.perf_counter() - t0,
             planner=cfg.planner.value,
         )
+
+    def _escape(self, start: Pose2D) -> Pose2D | None:
+        """The centre of the valid cell nearest ``start`` within ``start_escape_m``
+        (same yaw), or None."""
+        r = self.config.start_escape_m
+        cm = self.costmap
+        if r <= 0:
+            return None
+        row, col, inside = cm.world_to_cell(start[0], start[1])
+        if not bool(inside):
+            return None
+        n = int(math.ceil(r / cm.resolution_m))
+        r0, c0 = int(row), int(col)
+        rows = np.arange(max(0, r0 - n), min(cm.shape[0], r0 + n + 1))
+        cols = np.arange(max(0, c0 - n), min(cm.shape[1], c0 + n + 1))
+        rr, cc = np.meshgrid(rows, cols, indexing="ij")
+        free = cm.free[rr, cc]
+        x, y = cm.cell_to_world(rr[free], cc[free])
+        d = np.hypot(x - start[0], y - start[1])
+        for k in np.argsort(d, kind="stable"):
+            if d[k] > r:
+                break
+            cand = (float(x[k]), float(y[k]), start[2])
+            if self.is_valid(cand):
+                return cand
+        return None
 
     def _best_of_restarts(self, start: Pose2D, goal: Pose2D, deadline: float) -> FloatArray:
         """RRTConnect ignores the objective, so spend the refinement time on fresh

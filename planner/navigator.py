@@ -310,6 +310,10 @@ class Navigator:
         self._last_failure = result
         if not self._in_recovery and result in _FATAL_ON_MAP:
             return self._fail(result)
+        if result is NavFailure.NO_PATH and self._marked is not None:
+            # No way through with what the laser sees marked in (a door shut since the
+            # map was predicted): rotating or backing up will not open it.
+            return self._fail(result)
         return self._next_recovery(pose, inp)
 
     def _start_following(self, plan: Plan, pose: Pose2D, now_s: float) -> None:

@@ -441,6 +441,25 @@ class World:
         height = int(np.ceil((y1 - y0 + 2.0 * margin_m) / resolution_m))
         return origin, (height, width)
 
+    def floor_plan(
+        self,
+        resolution_m: float,
+        origin_xy: tuple[float, float],
+        shape_hw: tuple[int, int],
+        outside: int = UNKNOWN,
+    ) -> NDArray[np.int8]:
+        """The building as an architect draws it: walls and fixed furniture (cupboards
+        without their doors), doorways open, no chairs, nobody in it; free inside the
+        building, ``outside`` beyond. A seed map that knows nothing of what changes."""
+        h, w = int(shape_hw[0]), int(shape_hw[1])
+        cx = origin_xy[0] + (np.arange(w) + 0.5) * resolution_m
+        cy = origin_xy[1] + (np.arange(h) + 0.5) * resolution_m
+        bx0, by0, bx1, by1 = self.bounds_m
+        inside = ((cy >= by0) & (cy <= by1))[:, None] & ((cx >= bx0) & (cx <= bx1))[None, :]
+        background = np.where(inside, FREE, outside).astype(np.int8)
+        return rasterise_segments(self.static_segments, resolution_m, origin_xy, shape_hw,
+                                  background=background)
+
     def rasterise(
         self,
         t_s: float,

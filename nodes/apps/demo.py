@@ -1,22 +1,40 @@
-"""``fremen-nav demo``: the map server learning a changing office, end to end.
+"""``fremen-nav demo``: the paper's life-long loop, live, over simulated days.
 
-Starts the stack (embedded router + map-server process) on a free loopback port, then
-plays a patrolling robot for ``days`` simulated days in the simulator's office: every
-two hours it sends the patrol map (rasterised ground truth of the doors, cupboards,
-chairs and people at that instant) to ``{ns}/map/integrate``. Half-way it sends one
-misregistered map (shifted by 1 m, as after a localisation failure), which the
-anomaly gate must reject. Then it asks ``{ns}/map/predict`` for the following week and
-scores the FreMEn, averaged and static models against the ground truth on the cells
-that change, and writes PNGs of the predictions.
+Every node runs as its own process behind the embedded router (``fremen-nav up``): the
+simulator (the office and the robot's devices), the driver (CAN base and SCIP laser, the
+code that runs on the robot), the localiser, the patrol mapper, the FreMEn map server, the
+planner and the patrol executive, and the recorder when it is installed. The patrols run
+on a schedule over ``days`` simulated days; while the robot is docked and charging the
+simulator warps time to the next hour, so that a week takes minutes.
 
-The patrol maps are rasterised ground truth rather than the output of the sim → driver
-→ localiser → mapper chain, so the demo measures the map server alone.
+The loop (§III): at each patrol's start the map server publishes the map predicted for
+that time, which the localiser and the planner use; the mapper builds the patrol map at
+the localiser's pose; when the robot has docked and stands still, the map server's gate
+judges it against the prediction (§III-C) and the grid integrates it (§IV); the next
+patrol predicts from the updated model. Nothing is fed from the ground truth: the grid is
+seeded with the building's floor plan (walls and fixed furniture, doorways open), and the
+doors, cupboards, chairs and people are learnt from the robot's own patrol maps.
+
+An observer outside the stack (:mod:`nodes.apps.observer`) measures what the stack
+cannot vouch for itself: localisation error against ground truth, the achieved real-time
+factor, and, at the end, the prediction error of the FreMEn, averaged and static models
+against the simulator's ground truth on the cells that change, at held-out times of the
+last day. It writes ``summary.json``, ``demo.png`` (the paper's Fig. 2: predicted maps
+for the early morning and the afternoon beside the ground truth) and ``stack.log``.
 """
 
 from __future__ import annotations
 
-import threading
-from datetime import UTC, datetime
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,131 +43,378 @@ import yaml
 import zenoh
 
 from fremen import mapio
-from nodes.runtime import keys, messages
-from nodes.runtime.launcher import stack_process
-from nodes.runtime.node import call, free_tcp_port
-from nodes.runtime.worldfile import load_world
+from fremen.storage import atomic_write_bytes
+from nodes.apps.observer import StackObserver
+from nodes.harness import Figure, format_table
+from nodes.runtime import keys, messages, registry
+from nodes.runtime.config import ZenohConfig
+from nodes.runtime.node import ServiceError, call, free_tcp_port, wait_for_nodes, zenoh_config
+from nodes.runtime.robot import load_robot
+from nodes.runtime.timebase import iso, parse_time
+from nodes.runtime.worldfile import default_world_path, load_world
 
-RESOLUTION_M = 0.1
-PATROL_PERIOD_S = 2 * 3600.0
-NS = "demo"
+NS = "robot"
+RESOLUTION_M = 0.05
+#: Patrol times of day (local hours), the first ``patrols_per_day`` of them, sorted:
+#: mid-morning and afternoon first (the cupboards are open), then early morning and
+#: evening (they are shut).
+PATROL_HOURS = (10.0, 15.0, 7.0, 19.0, 12.0, 17.0, 8.0, 21.0)
+#: A Wednesday: a week from it has the weekend in its middle and ends on a weekday.
+START = "2016-03-09T06:00:00"
+WAYPOINTS = (
+    (5.0, 9.75, 0.0),
+    (7.5, 7.0, -math.pi / 2),  # office_a, through its door (shut: no_path)
+    (13.0, 9.75, 0.0),
+    (19.5, 9.75, 0.0),
+)
+NODE_NAMES = ("sim", "driver", "map_server", "localiser", "mapper", "planner", "patrol")
+#: The fault --inject-failure gives a patrol by default: 0.5 m and 10 degrees (§V-C).
+DEFAULT_FAULT = (0.5, 0.0, math.radians(10.0))
 
 
-def _stack_config(out: Path, endpoint: str, shape: tuple[int, int], origin: tuple[float, float]) -> Path:
-    cfg = {
-        "namespace": NS,
-        "log_level": "info",
-        "zenoh": {"router_listen": [endpoint]},
-        "nodes": {
-            "map_server": {
-                "grid_path": str(out / "office.fremen"),
-                "shape_hw": list(shape),
-                "resolution_m": RESOLUTION_M,
-                "origin": [origin[0], origin[1], 0.0],
-                "publish_period_s": 5.0,
-            }
+@dataclass(frozen=True)
+class DemoConfig:
+    """One run of the demo; see the module docstring.
+
+    Attributes:
+        out: where the outputs go.
+        days, patrols_per_day: how long, how often.
+        seed: the simulator's noise seed (the world's schedules are fixed).
+        real_time_factor: what the simulator aims at; the achieved one is measured.
+        listen: the embedded router's endpoint (default: a free loopback port).
+        inject_failure: patrol ids whose patrol map is built at a knocked pose, with the
+            knock (dx_m, dy_m, dyaw_rad).
+        start: the simulated start, ISO 8601 in the world's time zone.
+    """
+
+    out: Path = Path("out/demo")
+    days: int = 7
+    patrols_per_day: int = 4
+    seed: int = 0
+    real_time_factor: float = 12.0
+    listen: str | None = None
+    inject_failure: tuple[tuple[int, tuple[float, float, float]], ...] = ()
+    start: str = START
+
+    def __post_init__(self) -> None:
+        if self.days < 1 or not 1 <= self.patrols_per_day <= len(PATROL_HOURS):
+            raise ValueError(f"need days >= 1 and 1 <= patrols_per_day <= {len(PATROL_HOURS)}")
+        if not self.real_time_factor > 0:
+            raise ValueError("real_time_factor must be positive")
+
+    @property
+    def patrols(self) -> int:
+        return self.days * self.patrols_per_day
+
+    @property
+    def hours(self) -> tuple[float, ...]:
+        return tuple(sorted(PATROL_HOURS[: self.patrols_per_day]))
+
+
+def parse_failure(text: str) -> tuple[int, tuple[float, float, float]]:
+    """``N`` or ``N:dx,dy,dyaw_deg`` → (patrol id, knock in m, m, rad)."""
+    head, _, tail = text.partition(":")
+    try:
+        pid = int(head)
+        if not tail:
+            return pid, DEFAULT_FAULT
+        dx, dy, dyaw = (float(v) for v in tail.split(","))
+    except ValueError:
+        raise ValueError(f"--inject-failure {text!r}: use N or N:dx_m,dy_m,dyaw_deg") from None
+    if pid < 1:
+        raise ValueError("--inject-failure: patrol ids start at 1")
+    return pid, (dx, dy, math.radians(dyaw))
+
+
+# ---------------------------------------------------------------------- the stack
+def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
+              laser_port: int) -> dict[str, Any]:
+    """The stack config: every node, sim time, the floor plan as the seed."""
+    out = cfg.out.resolve()
+    start_s = parse_time(cfg.start, load_world().utc_offset_s)
+    nodes: dict[str, Any] = {
+        "sim": {
+            "world_path": str(default_world_path()), "start_time": cfg.start,
+            "real_time_factor": cfg.real_time_factor, "seed": cfg.seed,
+            "can_port": can_port, "laser_port": laser_port,
+            # Docked and idle for 20 s: jump to the next hour, up to a day.
+            "warp_when_docked_s": 86400.0, "warp_idle_s": 20.0, "warp_align_s": 3600.0,
         },
+        "driver": {
+            "can": {"interface": "socketcand", "host": "127.0.0.1", "port": can_port},
+            "laser": {"kind": "scip", "host": "127.0.0.1", "port": laser_port,
+                      "range_max_m": 10.0, "stamp": "device", "skip": 3},
+        },
+        "map_server": {
+            "grid_path": str(out / "office.fremen"), "seed_map_yaml": str(seed_yaml),
+            "seed_time": iso(start_s - 3600.0, load_world().utc_offset_s),
+        },
+        "localiser": {"initial_pose": list(load_robot().dock.pose),
+                      "initial_std": [0.05, 0.05, 0.03]},
+        "mapper": {"mode": "patrol", "max_usable_range_m": 5.0,
+                   "pose_faults": {pid: list(k) for pid, k in cfg.inject_failure}},
+        "planner": {"ompl_seed": cfg.seed + 1},
+        "patrol": {"waypoints": [list(w) for w in WAYPOINTS],
+                   "schedule": {"times_h": list(cfg.hours), "grace_s": 1800.0},
+                   "report_wait_s": 120.0},
     }
-    path = out / "demo-stack.yaml"
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    return path
+    if "recorder" in registry.NODES:
+        nodes["recorder"] = {"rrd_path": str(out / "demo.rrd")}
+    return {"namespace": NS, "utc_offset_s": load_world().utc_offset_s, "use_sim_time": True,
+            "log_level": "info", "zenoh": {"router_listen": [endpoint]}, "nodes": nodes}
 
 
-def _iso(t: float) -> str:
-    return datetime.fromtimestamp(t, UTC).strftime("%a %Y-%m-%d %H:%M")
-
-
-def run_demo(out: Path, days: int = 14) -> int:
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in [out / "office.fremen", *out.glob("office.fremen.hypotheses/*/*.map")]:
-        stale.unlink(missing_ok=True)
-    world = load_world()
-    origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    cfg_path = _stack_config(out, endpoint, shape, origin)
-    log_path = out / "stack.log"
-    print(f"fremen-nav demo: the office is {shape[1]}x{shape[0]} cells of {RESOLUTION_M} m; "
-          f"stack on {endpoint}, log in {log_path}")
-    maps_seen = [0]
-    lock = threading.Lock()
-
-    def on_map(_sample: Any) -> None:
-        with lock:
-            maps_seen[0] += 1
-
-    with open(log_path, "wb") as log, stack_process(cfg_path, ["map_server"], log=log) as session:
-        sub = session.declare_subscriber(keys.MAP.key(NS), on_map)
+@contextlib.contextmanager
+def running_stack(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """``fremen-nav up CONFIG`` as a child process; SIGINT (like Ctrl-C) at the end."""
+    with open(log, "wb") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)],
+                                stdout=f, stderr=subprocess.STDOUT,
+                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
         try:
-            return _play(session, world, origin, shape, out, days, maps_seen)
+            yield proc
         finally:
-            sub.undeclare()
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
 
 
-def _integrate(session: zenoh.Session, cells: np.ndarray, origin: tuple[float, float], t: float) -> Any:
-    msg = messages.occupancy_grid(cells, RESOLUTION_M, (origin[0], origin[1], 0.0), t)
-    return call(session, NS, keys.MAP_INTEGRATE, request=msg, timeout_s=30.0)
+class Progress:
+    """One status line: on a terminal rewritten in place, otherwise every ``every_s``."""
+
+    def __init__(self, every_s: float = 15.0) -> None:
+        self.tty = sys.stderr.isatty()
+        self.every_s = every_s
+        self._last = -math.inf
+
+    def show(self, text: str, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.tty:
+            sys.stderr.write("\r" + text[:160].ljust(160))
+            sys.stderr.flush()
+        elif force or now - self._last >= self.every_s:
+            sys.stderr.write(text + "\n")
+            sys.stderr.flush()
+            self._last = now
+
+    def done(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
 
 
-def _play(session: zenoh.Session, world: Any, origin: tuple[float, float], shape: tuple[int, int],
-          out: Path, days: int, maps_seen: list[int]) -> int:
-    t0 = world.start_time_s
-    times = t0 + np.arange(0.0, days * 86400.0, PATROL_PERIOD_S)
-    accepted = rejected = 0
-    changing = np.zeros(shape, dtype=bool)
-    first = None
-    bad_at = times[len(times) // 2] + 60.0
-    bad_rejected = False
-    for i, t in enumerate(times):
-        truth = world.rasterise(float(t), RESOLUTION_M, origin, shape)
-        if first is None:
-            first = truth
-        changing |= truth != first
-        r = _integrate(session, truth, origin, float(t))
-        accepted += bool(r.accepted)
-        rejected += not r.accepted
-        if i % 24 == 0:
-            print(f"  patrol {i:4d} {_iso(t)}: {'accepted' if r.accepted else 'REJECTED'} "
-                  f"score {r.score:.3f}")
-        if t < bad_at <= t + PATROL_PERIOD_S:
-            shifted = np.roll(world.rasterise(bad_at, RESOLUTION_M, origin, shape), 10, axis=1)
-            r = _integrate(session, shifted, origin, bad_at)
-            print(f"  misregistered map {_iso(bad_at)}: "
-                  f"{'accepted (!)' if r.accepted else 'rejected'}, score {r.score:.3f}: {r.reason}")
-            bad_rejected = not r.accepted
-    print(f"integrated {accepted} patrol maps, rejected {rejected}; "
-          f"{int(changing.sum())} cells changed at least once")
+# ---------------------------------------------------------------------- evaluation
+def held_out_times(cfg: DemoConfig, start_s: float, utc_offset_s: float) -> list[float]:
+    """Every hour and a half of the last day's 06:00-21:00, off the patrol times."""
+    local0 = start_s + utc_offset_s
+    last_day = math.floor(local0 / 86400.0) * 86400.0 + (cfg.days - 1) * 86400.0
+    hours = [h + 0.5 for h in range(6, 21)]
+    return [last_day + h * 3600.0 - utc_offset_s for h in hours if h not in cfg.hours]
 
-    # The following week: predictions against the ground truth on the changing cells.
-    test_times = times[-1] + 3600.0 + np.arange(0.0, 7 * 86400.0, 5 * 3600.0 + 7 * 60.0)
-    models = ("fremen", "averaged", "static")
-    errors: dict[str, list[float]] = {m: [] for m in models}
-    for t in test_times:
-        truth = world.rasterise(float(t), RESOLUTION_M, origin, shape)
-        for model in models:
-            pred = messages.grid_of(call(session, NS, keys.MAP_PREDICT,
-                                         {"t": f"{t:.0f}", "model": model}))[0]
-            known = changing & (pred >= 0)
-            wrong = (pred[known] >= 50) != (truth[known] >= 50)
-            errors[model].append(float(wrong.mean()) if known.any() else float("nan"))
-    print("\nprediction error on the changing cells over the following week "
-          f"({len(test_times)} test times, 0.5 threshold):")
-    for model in models:
-        print(f"  {model:<9} {100 * np.nanmean(errors[model]):6.2f} %")
 
-    weekday = t0 + 7 * 86400.0 * (days // 7 + 1) + 4 * 3600.0  # next Monday 10:00
-    night = weekday - 86400.0 - 3 * 3600.0  # the Sunday before, 07:00
-    for label, t in (("weekday-10h", weekday), ("sunday-07h", night)):
-        msg = call(session, NS, keys.MAP_PREDICT, {"t": f"{t:.0f}"})
-        cells = messages.grid_of(msg)[0].astype(np.float64)
-        p = np.where(cells < 0, np.nan, cells / 100.0)
-        mapio.save_probability_png(p, out / f"predicted-{label}.png")
-        truth = world.rasterise(float(t), RESOLUTION_M, origin, shape).astype(np.float64)
-        mapio.save_probability_png(np.where(truth < 0, np.nan, truth / 100.0),
-                                   out / f"truth-{label}.png")
-    print(f"\nwrote predicted-*.png and truth-*.png to {out}; {maps_seen[0]} {keys.MAP.key(NS)} "
-          "publications seen")
-    fremen_err = np.nanmean(errors["fremen"])
-    ok = bad_rejected and fremen_err <= min(np.nanmean(errors["static"]), np.nanmean(errors["averaged"]))
-    print("demo " + ("passed: the misregistered map was rejected and FreMEn predicted best"
-                     if ok else "FAILED its own checks"))
-    return 0 if ok else 1
+def prediction_errors(session: zenoh.Session, times: list[float], world: Any,
+                      origin: tuple[float, float], shape: tuple[int, int]) -> dict[str, float]:
+    """Mean |p − s| on the cells whose true state changes over ``times``, per model."""
+    truth = np.stack([world.rasterise(t, RESOLUTION_M, origin, shape) for t in times])
+    inside = np.all(truth >= 0, axis=0)
+    occ = truth == 100
+    changing = inside & occ.any(axis=0) & ~occ.all(axis=0)
+    out: dict[str, float] = {"changing_cells": float(changing.sum())}
+    for model in ("fremen", "averaged", "static"):
+        errs = []
+        for t, s in zip(times, occ, strict=True):
+            cells = messages.grid_of(call(session, NS, keys.MAP_PREDICT,
+                                          {"t": f"{t:.0f}", "model": model}, timeout_s=30.0))[0]
+            p = np.where(cells >= 0, cells / 100.0, 0.5)
+            errs.append(np.abs(p[changing] - s[changing]).mean())
+        out[model] = float(np.mean(errs))
+    return out
+
+
+def figure_png(session: zenoh.Session, path: Path, times: tuple[float, float], world: Any,
+               origin: tuple[float, float], shape: tuple[int, int], utc_offset_s: float) -> None:
+    """The paper's Fig. 2: predictions for an early morning and an afternoon (top) and the
+    ground truth at those times (bottom). Grey is the probability of occupancy (black:
+    certainly occupied), light blue unknown."""
+    from PIL import Image, ImageDraw
+
+    tiles = []
+    for t in times:
+        cells = messages.grid_of(call(session, NS, keys.MAP_PREDICT, {"t": f"{t:.0f}"},
+                                      timeout_s=30.0))[0]
+        tiles.append(("FreMEn prediction", t, cells))
+    for t in times:
+        tiles.append(("ground truth", t, world.rasterise(t, RESOLUTION_M, origin, shape)))
+    h, w = shape
+    label_h = 18
+    img = Image.new("RGB", (2 * w, 2 * (h + label_h)), "white")
+    draw = ImageDraw.Draw(img)
+    for k, (what, t, cells) in enumerate(tiles):
+        grey = np.where(cells >= 0, 255 - np.clip(cells, 0, 100) * 255 // 100, 0).astype(np.uint8)
+        rgb = np.stack([grey] * 3, axis=-1)
+        rgb[cells < 0] = (200, 225, 245)
+        tile = Image.fromarray(np.flipud(rgb), "RGB")  # row 0 is the map's bottom
+        x, y = (k % 2) * w, (k // 2) * (h + label_h)
+        img.paste(tile, (x, y + label_h))
+        draw.text((x + 4, y + 3), f"{what}, {iso(t, utc_offset_s)}", fill="black")
+    tmp = path.with_suffix(".tmp.png")
+    img.save(tmp)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------- the run
+def patrol_rows(obs: StackObserver) -> list[dict[str, Any]]:
+    windows, reports, _ = obs.snapshot()
+    rows = []
+    for r in sorted(reports, key=lambda r: r.patrol_id):
+        t0, t1 = messages.stamp_to_s(r.start), messages.stamp_to_s(r.end)
+        e = obs.errors_between(t0, t1)
+        rows.append({
+            "patrol": int(r.patrol_id), "start": t0, "end": t1,
+            "distance_m": float(r.distance_m), "speed_mps": float(r.average_speed_mps),
+            "recoveries": int(r.recovery_events), "visited": int(r.waypoints_visited),
+            "missed": int(r.waypoints_missed),
+            "err_p50_m": float(np.percentile(e, 50)) if e.size else math.nan,
+            "err_p95_m": float(np.percentile(e, 95)) if e.size else math.nan,
+            "err_max_m": float(e.max()) if e.size else math.nan,
+            "poses": int(e.size),
+            "map_judged": bool(r.patrol_map_judged), "map_accepted": bool(r.patrol_map_accepted),
+            "map_score": float(r.patrol_map_score), "map_result": str(r.patrol_map_result),
+            "docked": bool(r.docked), "map_used": str(r.map_used),
+        })
+    return rows
+
+
+def format_rows(rows: list[dict[str, Any]], utc_offset_s: float) -> str:
+    head = (f"{'#':>3} {'start':<20}{'dist m':>7}{'m/s':>6}{'rec':>4}{'vis':>4}{'mis':>4}"
+            f"{'p50 cm':>7}{'p95 cm':>7} {'patrol map':<22}{'docked':>7}")
+    lines = [head]
+    for r in rows:
+        verdict = ("accepted" if r["map_accepted"] else "REJECTED") if r["map_judged"] else "-"
+        lines.append(
+            f"{r['patrol']:>3} {iso(r['start'], utc_offset_s)[:16]:<20}{r['distance_m']:>7.1f}"
+            f"{r['speed_mps']:>6.2f}{r['recoveries']:>4}{r['visited']:>4}{r['missed']:>4}"
+            f"{100 * r['err_p50_m']:>7.1f}{100 * r['err_p95_m']:>7.1f} "
+            f"{verdict + ' ' + format(r['map_score'], '.3f'):<22}"
+            f"{'yes' if r['docked'] else 'NO':>7}")
+    return "\n".join(lines)
+
+
+def summary_figures(cfg: DemoConfig, rows: list[dict[str, Any]], obs: StackObserver,
+                    pred: dict[str, float]) -> list[Figure]:
+    injected = {pid for pid, _ in cfg.inject_failure}
+    normal = [r for r in rows if r["patrol"] not in injected]
+    faulty = [r for r in rows if r["patrol"] in injected]
+    all_err = np.concatenate([obs.errors_between(r["start"], r["end"]) for r in rows]) \
+        if rows else np.zeros(0)
+    reachable_missed = sum(1 for r in rows if r["missed"] > 0)
+    figs = [
+        Figure("patrols completed", float(len(rows)), "", f">= {cfg.patrols}"),
+        Figure("localisation error p95, all patrols",
+               float(np.percentile(all_err, 95)) if all_err.size else math.nan, "m", "<= 0.1"),
+        Figure("localisation error max, all patrols",
+               float(all_err.max()) if all_err.size else math.nan, "m", "<= 0.25"),
+        Figure("patrols docked",
+               100.0 * float(np.mean([r["docked"] for r in rows])) if rows else 0.0,
+               "%", ">= 100"),
+        Figure("normal patrol maps accepted",
+               100.0 * float(np.mean([r["map_accepted"] for r in normal])) if normal else math.nan,
+               "%", ">= 95"),
+        Figure("patrols with a waypoint missed", float(reachable_missed), "", "-"),
+        Figure("achieved real-time factor while patrolling", obs.real_time_factor(), "x",
+               ">= 10"),
+    ]
+    if faulty:
+        figs.append(Figure("injected failures rejected",
+                           100.0 * float(np.mean([not r["map_accepted"] for r in faulty])), "%",
+                           ">= 100"))
+    if pred:
+        figs += [
+            Figure("changing cells: FreMEn prediction error", pred["fremen"], "", "-"),
+            Figure("changing cells: averaged map error", pred["averaged"], "", "-"),
+            Figure("changing cells: static map error", pred["static"], "", "-"),
+            Figure("FreMEn error / static error", pred["fremen"] / pred["static"], "", "<= 0.75"),
+            Figure("FreMEn error / averaged error", pred["fremen"] / pred["averaged"], "",
+                   "<= 1"),
+        ]
+    return figs
+
+
+def run_demo(cfg: DemoConfig) -> int:
+    out = cfg.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in (out / "office.fremen",):
+        stale.unlink(missing_ok=True)
+    import shutil
+
+    shutil.rmtree(out / "office.fremen.hypotheses", ignore_errors=True)
+    world = load_world()
+    utc = world.utc_offset_s
+    origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
+    seed_yaml = out / "floor_plan.yaml"
+    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape),
+                        mapio.MapMeta(resolution_m=RESOLUTION_M,
+                                      origin=(origin[0], origin[1], 0.0), free_thresh=0.196),
+                        seed_yaml)
+    endpoint = cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
+    doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port())
+    config = out / "demo-stack.yaml"
+    atomic_write_bytes(config, yaml.safe_dump(doc, sort_keys=False).encode())
+    start_s = parse_time(cfg.start, utc)
+    print(f"fremen-nav demo: {cfg.days} simulated days from {iso(start_s, utc)}, "
+          f"{cfg.patrols_per_day} patrols a day at {', '.join(f'{h:g}h' for h in cfg.hours)}; "
+          f"router on {endpoint}; log in {out / 'stack.log'}")
+    wanted = [n for n in doc["nodes"]]
+    wall0 = time.monotonic()
+    rows: list[dict[str, Any]] = []
+    pred: dict[str, float] = {}
+    progress = Progress()
+    with running_stack(config, out / "stack.log") as proc:
+        session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
+        try:
+            wait_for_nodes(session, NS, wanted, timeout_s=120.0)
+            obs = StackObserver(session, NS)
+            deadline = wall0 + max(900.0, 150.0 * cfg.patrols)
+            while True:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"the stack exited with {proc.returncode}; "
+                                       f"see {out / 'stack.log'}")
+                windows, reports, events = obs.snapshot()
+                t = obs.sim_time
+                day = 1 + int(((t or start_s) - start_s) // 86400.0)
+                progress.show(
+                    f"day {min(day, cfg.days)}/{cfg.days}  patrol {len(reports)}/{cfg.patrols}"
+                    f"  sim {iso(t, utc) if t else '-'}  rtf {obs.real_time_factor(20.0):.1f}x"
+                    f"  maps judged {len(events)}  wall {time.monotonic() - wall0:.0f} s")
+                if len(reports) >= cfg.patrols:
+                    break
+                if time.monotonic() > deadline:
+                    progress.show("time is up before every patrol was done", force=True)
+                    break
+                time.sleep(0.5)
+            progress.done()
+            rows = patrol_rows(obs)
+            times = held_out_times(cfg, start_s, utc)
+            try:
+                pred = prediction_errors(session, times, world, origin, shape)
+                figure_png(session, out / "demo.png", (times[0], times[len(times) // 2 + 1]),
+                           world, origin, shape, utc)
+            except ServiceError as exc:
+                print(f"fremen-nav demo: no predictions: {exc}", file=sys.stderr)
+            figures = summary_figures(cfg, rows, obs, pred)
+            obs.close()
+        finally:
+            session.close()
+    wall = time.monotonic() - wall0
+    print(format_rows(rows, utc))
+    print(format_table(f"fremen-nav demo: {len(rows)} patrols over {cfg.days} simulated days "
+                       f"in {wall / 60:.1f} min", figures))
+    summary = {"name": "demo", "days": cfg.days, "patrols_per_day": cfg.patrols_per_day,
+               "seed": cfg.seed, "wall_s": wall, "patrols": rows, "prediction": pred,
+               "figures": [f.__dict__ | {"met": f.met()} for f in figures]}
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
+    print(f"wrote {out / 'summary.json'}" + (f", {out / 'demo.png'}" if pred else ""))
+    return 0 if rows else 1

@@ -181,3 +181,31 @@ def test_plans_on_the_costmap_it_was_last_given() -> None:
         gp.set_costmap(cm)
         assert gp.costmap is cm
         assert isinstance(gp.plan(start, goal, 0.0), Plan) is ok
+
+
+def test_a_start_in_the_inflated_zone_is_planned_from_the_nearest_valid_point() -> None:
+    import math
+
+    from planner.costmap import CostmapConfig, build_costmap
+    from planner.global_planner import OmplPlanner, OmplPlannerConfig
+    from planner.robot import RobotModel
+    from planner.seams import Plan, PlanFailed
+
+    grid = np.zeros((60, 100), np.int8)
+    grid[0, :] = grid[-1, :] = 100
+    grid[:, 0] = grid[:, -1] = 100
+    cm = build_costmap(grid, 0.05, (0.0, 0.0, 0.0), CostmapConfig(), 0.35)
+    planner = OmplPlanner(OmplPlannerConfig(), RobotModel())
+    planner.set_costmap(cm)
+    near_wall = (2.0, 0.3, 0.0)  # 0.3 m from the wall: inside the 0.40 m inscribed zone
+    assert not planner.is_valid(near_wall)
+    plan = planner.plan(near_wall, (4.0, 1.5, 0.0))
+    assert isinstance(plan, Plan), plan
+    assert plan.waypoints[0] == near_wall
+    assert planner.is_valid(plan.waypoints[1])
+    assert math.dist(plan.waypoints[0][:2], plan.waypoints[1][:2]) <= 0.3 + 1e-9
+    # Without an escape, or pressed into the wall itself, the start is occupied.
+    strict = OmplPlanner(OmplPlannerConfig(start_escape_m=0.0), RobotModel())
+    strict.set_costmap(cm)
+    assert isinstance(strict.plan(near_wall, (4.0, 1.5, 0.0)), PlanFailed)
+    assert isinstance(planner.plan((2.0, 0.02, 0.0), (4.0, 1.5, 0.0)), PlanFailed)

@@ -1,0 +1,206 @@
+"""Watching a running stack from outside, as any Zenoh client could.
+
+:class:`StackObserver` subscribes to the keys a person watching the robot would: the
+clock, the ground truth (simulation only), the localiser's pose, the patrol state and
+reports, the map server's events and the navigator's status. It measures what the stack
+itself cannot be trusted to say: the localisation error against ground truth, matched by
+stamp (:func:`pose_errors`), and the real-time factor the whole stack achieves. Nothing
+here feeds back into the stack.
+"""
+
+from __future__ import annotations
+
+import bisect
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import zenoh
+
+from nodes.runtime import keys, messages
+
+FloatArray = npt.NDArray[np.float64]
+#: Faster than this (sim s per wall s) between two clock samples is a warp, not a pace.
+MAX_PACE = 200.0
+
+
+def pose_errors(pose_t: FloatArray, pose_xy: FloatArray, gt_t: FloatArray,
+                gt_xy: FloatArray, max_gap_s: float = 0.5) -> FloatArray:
+    """Position errors (m) of poses against the ground truth at their stamps.
+
+    The ground truth is interpolated linearly between its samples; a pose outside the
+    ground truth's span, or between two samples more than ``max_gap_s`` apart (a warp, a
+    stalled sim), is skipped. Times in s, positions (x, y) in m, map frame.
+    """
+    pose_t = np.asarray(pose_t, dtype=float)
+    gt_t = np.asarray(gt_t, dtype=float)
+    if pose_t.size == 0 or gt_t.size < 2:
+        return np.zeros(0)
+    i = np.searchsorted(gt_t, pose_t)
+    ok = (i > 0) & (i < gt_t.size)
+    i = np.clip(i, 1, gt_t.size - 1)
+    t0, t1 = gt_t[i - 1], gt_t[i]
+    ok &= (t1 - t0) <= max_gap_s
+    f = np.where(t1 > t0, (pose_t - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0)
+    gx = gt_xy[i - 1, 0] + f * (gt_xy[i, 0] - gt_xy[i - 1, 0])
+    gy = gt_xy[i - 1, 1] + f * (gt_xy[i, 1] - gt_xy[i - 1, 1])
+    err = np.hypot(np.asarray(pose_xy)[:, 0] - gx, np.asarray(pose_xy)[:, 1] - gy)
+    return np.asarray(err[ok], dtype=float)
+
+
+@dataclass
+class PatrolWindow:
+    """One patrol as the observer saw it: its id and start; its end once idle again."""
+
+    patrol_id: int
+    start_s: float
+    end_s: float | None = None
+
+
+@dataclass
+class _Series:
+    t: list[float] = field(default_factory=list)
+    xy: list[tuple[float, float]] = field(default_factory=list)
+
+    def add(self, t: float, x: float, y: float) -> None:
+        if self.t and t < self.t[-1]:  # out of order: keep the series sorted
+            i = bisect.bisect_right(self.t, t)
+            self.t.insert(i, t)
+            self.xy.insert(i, (x, y))
+        else:
+            self.t.append(t)
+            self.xy.append((x, y))
+
+    def arrays(self, t0: float = -np.inf, t1: float = np.inf) -> tuple[FloatArray, FloatArray]:
+        a = bisect.bisect_left(self.t, t0)
+        b = bisect.bisect_right(self.t, t1)
+        t = np.asarray(self.t[a:b], dtype=float)
+        xy = np.asarray(self.xy[a:b], dtype=float).reshape(-1, 2)
+        return t, xy
+
+
+class StackObserver:
+    """Subscribes on ``session`` to namespace ``ns`` and keeps what it saw.
+
+    All state is guarded by one lock; the public accessors copy.
+    """
+
+    def __init__(self, session: zenoh.Session, ns: str) -> None:
+        self.ns = ns
+        self._lock = threading.Lock()
+        self.sim_time: float | None = None
+        self._rtf_samples: list[tuple[float, float]] = []  # (wall, sim)
+        self._gt = _Series()
+        self._poses = _Series()
+        self.patrols: list[PatrolWindow] = []
+        self.reports: list[Any] = []
+        self.events: list[Any] = []
+        self.nav_failures: list[Any] = []
+        self.battery: float | None = None
+        self._subs = [
+            session.declare_subscriber(keys.CLOCK.key(ns), self._wrap(keys.CLOCK, self._clock)),
+            session.declare_subscriber(keys.GROUND_TRUTH.key(ns),
+                                       self._wrap(keys.GROUND_TRUTH, self._truth)),
+            session.declare_subscriber(keys.POSE.key(ns), self._wrap(keys.POSE, self._pose)),
+            session.declare_subscriber(keys.PATROL_STATE.key(ns),
+                                       self._wrap(keys.PATROL_STATE, self._state)),
+            session.declare_subscriber(keys.PATROL_REPORT.key(ns),
+                                       self._wrap(keys.PATROL_REPORT, self._report)),
+            session.declare_subscriber(keys.MAP_EVENTS.key(ns),
+                                       self._wrap(keys.MAP_EVENTS, self._event)),
+            session.declare_subscriber(keys.NAV_STATUS.key(ns),
+                                       self._wrap(keys.NAV_STATUS, self._nav)),
+            session.declare_subscriber(keys.BATTERY.key(ns),
+                                       self._wrap(keys.BATTERY, self._battery)),
+        ]
+        self.decode_errors = 0
+
+    def _wrap(self, topic: keys.Topic, fn: Any) -> Any:
+        def on_sample(sample: Any) -> None:
+            try:
+                msg = messages.decode(sample.payload.to_bytes(), topic.msgtype)
+            except messages.MessageError:
+                self.decode_errors += 1
+                return
+            with self._lock:
+                fn(msg)
+
+        return on_sample
+
+    # ---------------------------------------------------------------- handlers (locked)
+    def _clock(self, msg: Any) -> None:
+        t = messages.stamp_to_s(msg.clock)
+        self.sim_time = t
+        wall = time.monotonic()
+        if not self._rtf_samples or wall - self._rtf_samples[-1][0] >= 0.5:
+            self._rtf_samples.append((wall, t))
+
+    def _truth(self, msg: Any) -> None:
+        p = msg.pose.position
+        self._gt.add(messages.stamp_to_s(msg.header.stamp), float(p.x), float(p.y))
+
+    def _pose(self, msg: Any) -> None:
+        p = msg.pose.pose.position
+        self._poses.add(messages.stamp_to_s(msg.header.stamp), float(p.x), float(p.y))
+
+    def _state(self, msg: Any) -> None:
+        t = messages.stamp_to_s(msg.header.stamp)
+        pid = int(msg.patrol_id)
+        active = int(msg.state) != 0
+        last = self.patrols[-1] if self.patrols else None
+        if active and (last is None or last.patrol_id != pid):
+            self.patrols.append(PatrolWindow(pid, t))
+        elif not active and last is not None and last.end_s is None:
+            last.end_s = t
+
+    def _report(self, msg: Any) -> None:
+        if not any(r.patrol_id == msg.patrol_id for r in self.reports):
+            self.reports.append(msg)
+
+    def _event(self, msg: Any) -> None:
+        self.events.append(msg)
+
+    def _nav(self, msg: Any) -> None:
+        if int(msg.state) == 5 and (not self.nav_failures
+                                    or self.nav_failures[-1].goal_id != msg.goal_id):
+            self.nav_failures.append(msg)
+
+    def _battery(self, msg: Any) -> None:
+        self.battery = float(msg.percentage)
+
+    # ---------------------------------------------------------------- queries
+    def real_time_factor(self, window_s: float | None = None) -> float:
+        """Sim seconds per wall second over the last ``window_s`` of wall time (None: the
+        whole session), leaving out the intervals in which the sim warped: the pace of the
+        stack while the robot runs."""
+        with self._lock:
+            samples = list(self._rtf_samples)
+        if window_s is not None and samples:
+            samples = [s for s in samples if s[0] >= samples[-1][0] - window_s]
+        sim = wall = 0.0
+        for (w0, s0), (w1, s1) in zip(samples, samples[1:], strict=False):
+            dw, ds = w1 - w0, s1 - s0
+            if dw <= 0 or ds < 0 or ds > MAX_PACE * dw:
+                continue
+            sim += ds
+            wall += dw
+        return sim / wall if wall > 0 else float("nan")
+
+    def errors_between(self, t0: float, t1: float) -> FloatArray:
+        """Localisation errors (m) of every pose stamped within [t0, t1]."""
+        with self._lock:
+            pt, pxy = self._poses.arrays(t0, t1)
+            gt, gxy = self._gt.arrays(t0 - 1.0, t1 + 1.0)
+        return pose_errors(pt, pxy, gt, gxy)
+
+    def snapshot(self) -> tuple[list[PatrolWindow], list[Any], list[Any]]:
+        with self._lock:
+            return ([PatrolWindow(p.patrol_id, p.start_s, p.end_s) for p in self.patrols],
+                    list(self.reports), list(self.events))
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
