@@ -40,7 +40,7 @@ nodes:
   planner:                              # footprint, limits and laser mount: the robot's
     costmap:
       lethal_probability: 0.65          # p >= this is an obstacle; below, p scales the cost
-      inscribed_margin_m: 0.05          # lethal within the robot's radius + this
+      inscribed_margin_m: 0.08          # lethal within the robot's radius + this
       inflation_radius_m: 1.0
       unknown_policy: lethal            # lethal | free | cost (unknown_probability)
     global_planner:

@@ -1,7 +1,8 @@
 """The planner node: global plans on the predicted map, local control, recoveries.
 
-Subscribes ``{ns}/goal``, ``{ns}/pose``, ``{ns}/scan``, ``{ns}/odom`` (measured velocity)
-and ``{ns}/map`` (latched); publishes ``{ns}/plan`` (nav_msgs/Path), ``{ns}/cmd_vel`` and
+Subscribes ``{ns}/goal``, ``{ns}/pose``, ``{ns}/scan``, ``{ns}/odom`` (measured velocity,
+and the motion that carries an older pose and scan to now), ``{ns}/base/state`` (the
+charger's contacts end a docking move) and ``{ns}/map`` (latched); publishes ``{ns}/plan`` (nav_msgs/Path), ``{ns}/cmd_vel`` and
 ``{ns}/nav/status`` (latched). Each map becomes a costmap and a prepared planner on the
 map inbox's thread (:class:`planner.nav_link.MapIntake`); a timer on the node's clock
 runs :class:`planner.nav_link.NavLink` every control period. A goal in frame ``map`` (or
@@ -32,6 +33,7 @@ from planner.global_planner import seed_ompl
 from planner.nav_link import NavEvents, PlannerConfig, build
 from planner.robot import RobotModel
 from planner.seams import Scan
+from planner.tracking import PoseTracker, compose_pose
 
 #: The node's config section (``nodes.planner``) is the core's.
 PlannerNodeConfig = PlannerConfig
@@ -56,8 +58,9 @@ class PlannerNode(Node):
         self.nav = self.link.nav
         self._lock = threading.Lock()
         self._events = NavEvents()
-        self._pose: tuple[float, float, float] | None = None
-        self._scan: Scan | None = None
+        # The localiser's pose carried to now by the odometry, as TF would compose it.
+        self._tracker = PoseTracker()
+        self._scan: tuple[float, Scan] | None = None  # stamp, scan
         self._odom: tuple[float, float, float] | None = None  # v, w, stamp
         self.maps_built = 0
         self.cmd_pub = self.publisher(keys.CMD_VEL)
@@ -68,6 +71,8 @@ class PlannerNode(Node):
         self.subscribe(keys.POSE, self.on_pose, latched=True)
         self.subscribe(keys.SCAN, self.on_scan)
         self.subscribe(keys.ODOM, self.on_odom)
+        self.subscribe(keys.BASE_STATE, self.on_base_state, latched=True)
+        self._docked: bool | None = None
         self.timer(self.nav.controller.control_period_s, self.control_step, "control")
 
     def _event(self, **kw: Any) -> None:
@@ -111,7 +116,8 @@ class PlannerNode(Node):
         if msg.header.frame_id not in MAP_FRAMES or not all(math.isfinite(v) for v in pose):
             self.drops.drop("bad_pose", f"frame {msg.header.frame_id!r}, pose {pose}")
             return
-        self._pose = pose
+        with self._lock:
+            self._tracker.on_pose(messages.stamp_to_s(msg.header.stamp), pose)
 
     def on_scan(self, msg: Any) -> None:
         r = np.asarray(msg.ranges, dtype=np.float64)
@@ -119,22 +125,44 @@ class PlannerNode(Node):
         if r.size == 0 or not (math.isfinite(a0) and math.isfinite(da)):
             self.drops.drop("bad_scan", f"{r.size} beams, angle_min {a0}, increment {da}")
             return
-        self._scan = Scan(r, a0 + da * np.arange(r.size, dtype=np.float64),
-                          self.robot.laser.mount, float(msg.range_min), float(msg.range_max))
+        scan = Scan(r, a0 + da * np.arange(r.size, dtype=np.float64),
+                    self.robot.laser.mount, float(msg.range_min), float(msg.range_max))
+        self._scan = (messages.stamp_to_s(msg.header.stamp), scan)
 
     def on_odom(self, msg: Any) -> None:
         tw = msg.twist.twist
         v, w = float(tw.linear.x), float(tw.angular.z)
-        if math.isfinite(v) and math.isfinite(w):
-            self._odom = (v, w, messages.stamp_to_s(msg.header.stamp))
+        pose = _pose2d(msg.pose.pose)
+        t = messages.stamp_to_s(msg.header.stamp)
+        if not (math.isfinite(v) and math.isfinite(w) and all(math.isfinite(p) for p in pose)):
+            self.drops.drop("bad_odom", "non-finite odometry")
+            return
+        self._odom = (v, w, t)
+        with self._lock:
+            self._tracker.on_odom(t, pose)
+
+    def on_base_state(self, msg: Any) -> None:
+        self._docked = bool(msg.docked)
 
     # ------------------------------------------------------------------ control
+    def _current_scan(self) -> Scan | None:
+        """The last scan, its laser pose moved by the odometry since it was taken."""
+        if self._scan is None:
+            return None
+        t, scan = self._scan
+        moved = self._tracker.since(t)
+        if moved is None:
+            return scan
+        return replace(scan, laser_pose=compose_pose(moved, scan.laser_pose))
+
     def control_step(self, now: float) -> None:
         with self._lock:
             events, self._events = self._events, NavEvents()
+            pose = self._tracker.pose()
+            scan = self._current_scan()
         if events.goal is not None:
             self.log.info("goal %s: (%.2f, %.2f, %.2f)", events.goal[0], *events.goal[1])
-        out = self.link.step(now, self._pose, self._scan, self._odom, events)
+        out = self.link.step(now, pose, scan, self._odom, events, self._docked)
         step, hdr = out.step, messages.header(now, "map")
         if step.plan is not None:
             ps = messages.msg_class("geometry_msgs/msg/PoseStamped")

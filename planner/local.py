@@ -63,6 +63,18 @@ class DwaConfig:
         horizon_s, rollout_dt_s: how far and how finely each sample is rolled out.
         v_samples, w_samples: samples per axis of the dynamic window.
         safety_margin_m: a rollout closer than radius + this to a hit point collides.
+        slow_clearance_m, slow_speed_mps: a rollout whose centre passes nearer than this
+            to a hit point (a 1 m doorway, a corner; not the middle of a 1.5 m corridor)
+            goes no faster than the slow speed, which leaves time to react to what the
+            last scan did not show.
+        reaction_s: the delay between a scan and the command it leads to taking effect
+            (processing, transport, the base's own loop), allowed for in the stopping
+            distance; faster than real time it is more robot time, not less.
+        creep_speed_mps, creep_clearance_m: inside the safety margin (a 1 m doorway
+            leaves a 0.7 m robot 15 cm a side), rollouts no faster than the creep speed
+            that stay more than radius + creep clearance from every hit point, and get
+            no more than a grid cell closer, are admissible: the robot creeps along the
+            edge of a doorway rather than freezing in it, but not at a wall.
         lookahead_m: the carrot's distance along the plan.
         local_grid_size_m, local_grid_resolution_m: the robot-centred scan grid.
         path_weight, progress_weight, heading_weight, clearance_weight, speed_weight,
@@ -85,6 +97,11 @@ class DwaConfig:
     v_samples: int = 11
     w_samples: int = 21
     safety_margin_m: float = 0.05
+    slow_clearance_m: float = 0.6
+    slow_speed_mps: float = 0.25
+    reaction_s: float = 0.15
+    creep_speed_mps: float = 0.1
+    creep_clearance_m: float = 0.02
     lookahead_m: float = 1.0
     local_grid_size_m: float = 6.0
     local_grid_resolution_m: float = 0.05
@@ -316,7 +333,10 @@ class DwaController:
         free_dist = np.abs(v) * t_free
         stop_dist = v**2 / (2.0 * lim.max_decel_mps2)
         collides = first < len(self._t)
-        admissible = ~collides | ((stop_dist + np.abs(v) * cfg.control_period_s) < free_dist)
+        react = cfg.control_period_s + cfg.reaction_s
+        admissible = ~collides | ((stop_dist + np.abs(v) * react) < free_dist)
+        admissible &= (np.abs(v) <= cfg.slow_speed_mps + 1e-9) | (
+            clear.min(axis=1) >= cfg.slow_clearance_m)
         # Inside the safety margin every rollout "collides" at its first step, and a
         # controller that admits nothing freezes in a doorway until a recovery shoves it.
         # Turning on the spot cannot bring a circular footprint closer to anything, and
@@ -324,7 +344,10 @@ class DwaController:
         here = float(dist_grid[self._n // 2, self._n // 2])
         if here < limit:
             away = (clear.min(axis=1) >= here) & (clear[:, -1] > here + res)
-            admissible |= (v == 0.0) | away
+            # Creeping along an edge, not towards it: a cell of slack for the grid.
+            creep = (np.abs(v) <= cfg.creep_speed_mps) & (
+                clear.min(axis=1) >= max(lim.radius_m + cfg.creep_clearance_m, here - res))
+            admissible |= (v == 0.0) | away | creep
         # Already inside the robot's radius: only turning on the spot or braking is safe.
         if nearest < lim.radius_m:
             admissible &= v <= 0.0

@@ -57,8 +57,10 @@ class PlannerConfig:
 
     Attributes:
         costmap: :class:`~planner.costmap.CostmapConfig`; the lethal zone is the robot's
-            radius plus ``inscribed_margin_m``, 0.05 m by default: what the controller
-            treats as contact plus grid error, so plans don't hug corners it won't drive.
+            radius plus ``inscribed_margin_m``, 0.08 m by default: what the controller
+            treats as contact (0.05) plus a 5 cm cell's error (a valid cell's centre is
+            within its lethal radius of a wall, its edge up to 3.5 cm nearer), so that
+            plans keep a driveable distance from door frames and corners.
         global_planner: the global planner plugin and its parameters, e.g.
             ``{plugin: ompl, planner: rrtconnect, time_budget_s: 1.0}``
             (:mod:`planner.plugins`; ``plugin`` defaults to ``ompl``).
@@ -76,7 +78,7 @@ class PlannerConfig:
             command is used instead.
     """
 
-    costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.05))
+    costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.08))
     global_planner: plugins.GlobalPlannerConfig = field(
         default_factory=plugins.GlobalPlannerConfig)
     ompl_seed: int | None = None
@@ -200,6 +202,7 @@ class NavLink:
         scan: Scan | None,
         odom: tuple[float, float, float] | None,
         events: NavEvents,
+        docked: bool | None = None,
     ) -> NavLinkOutput:
         nav = self.nav
         if events.map is not None:
@@ -208,7 +211,7 @@ class NavLink:
             nav.cancel()
         if events.goal is not None:
             nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
-        step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan))
+        step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan, docked))
         cmd: tuple[float, float] | None = None
         if step.state not in TERMINAL:
             cmd = (step.v_mps, step.w_radps)

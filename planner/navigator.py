@@ -121,6 +121,7 @@ class NavInput:
     pose: Pose2D | None
     velocity: tuple[float, float] = (0.0, 0.0)  # measured (v_mps, w_radps)
     scan: Scan | None = None
+    docked: bool | None = None  # the charger's contacts, when the base reports them
 
 
 @dataclass(frozen=True)
@@ -188,6 +189,7 @@ class Navigator:
         self._goal_seq = 0
         self._straight_goal = False
         self._straight: StraightMove | None = None
+        self._looked_again = False
 
     # -- inputs ---------------------------------------------------------------------
 
@@ -227,6 +229,7 @@ class Navigator:
         self._recovered_at = None
         self._straight_goal = straight
         self._straight = None
+        self._looked_again = False
         if straight:
             self.state = NavState.FOLLOWING
             self.message = "straight move"
@@ -278,7 +281,7 @@ class Navigator:
         if self._straight is None:
             self._straight = StraightMove(self.config.straight, pose, self.goal,
                                           self.config.robot_radius_m, inp.now_s)
-        step = self._straight.step(pose, inp.now_s, inp.scan)
+        step = self._straight.step(pose, inp.now_s, inp.scan, inp.docked)
         self.message = step.message
         if step.done:
             self.state = NavState.SUCCEEDED
@@ -311,9 +314,19 @@ class Navigator:
         if not self._in_recovery and result in _FATAL_ON_MAP:
             return self._fail(result)
         if result is NavFailure.NO_PATH and self._marked is not None:
-            # No way through with what the laser sees marked in (a door shut since the
-            # map was predicted): rotating or backing up will not open it.
-            return self._fail(result)
+            # No way through with what the laser sees marked in. A person in a doorway
+            # moves on, so look once more after a wait; a door shut since the map was
+            # predicted does not, and rotating or backing up will not open it.
+            wait = self.recoveries.get(RecoveryAction.WAIT)
+            if self._looked_again or wait is None:
+                return self._fail(result)
+            self._looked_again = True
+            self.recovery.record(RecoveryAction.WAIT)
+            self.state = NavState.RECOVERING
+            self.message = f"recovery {self.recovery.events}: wait, the way looks shut"
+            self._behaviour = wait
+            wait.start(pose, inp.now_s)
+            return self._recover(pose, inp)
         return self._next_recovery(pose, inp)
 
     def _start_following(self, plan: Plan, pose: Pose2D, now_s: float) -> None:
@@ -413,8 +426,10 @@ class Navigator:
         return self._recover(pose, inp)
 
     def _mark(self, pose: Pose2D, scan: Scan | None) -> None:
+        # What the laser sees now, on the predicted map: marks are never cleared, so
+        # accumulated ones would keep every place a person once stood lethal.
         assert self._costmap is not None
-        base = self._marked if self._marked is not None else self._costmap
+        base = self._costmap
         if scan is None:
             self._marked = base
             return

@@ -105,6 +105,11 @@ class RecoveryManager:
             self._index = 0
             self._cycle += 1
 
+    def record(self, action: RecoveryAction) -> None:
+        """Count a recovery the navigator chose itself, outside the sequence."""
+        self.events += 1
+        self.counts[action] = self.counts.get(action, 0) + 1
+
     def next_action(self) -> RecoveryAction:
         """The robot is stuck (or the plan failed): the recovery to run now, counted."""
         seq = self.config.sequence

@@ -8,7 +8,9 @@ any docking routine, the last metre is therefore a straight move along the line 
 where the robot is to the goal: forward or in reverse, whichever needs less turning,
 with the heading and the lateral offset corrected on the way, then a turn on the spot to
 the goal's heading. The live scan guards the way when moving forward (the laser looks
-forward); backing onto the charger, the bumper does.
+forward); backing onto the charger, the bumper does. A move that starts off the charger
+ends the moment its contacts report the robot docked, wherever the pose estimate puts
+it: the charger, not the map, says where the dock is to the last centimetre.
 
 Poses are ``(x_m, y_m, yaw_rad)`` in the map frame; time is seconds of the caller's clock.
 """
@@ -104,6 +106,7 @@ class StraightMove:
         self.goal = goal
         self.radius_m = robot_radius_m
         self.started_s = now_s
+        self._started_docked: bool | None = None
         dx, dy = goal[0] - start[0], goal[1] - start[1]
         self.length_m = math.hypot(dx, dy)
         self.line_yaw = math.atan2(dy, dx) if self.length_m > 1e-9 else start[2]
@@ -136,10 +139,17 @@ class StraightMove:
         ahead = (x > 0) & (x < remaining_m + width) & (np.abs(y) < width)
         return bool(ahead.any())
 
-    def step(self, pose: Pose2D, now_s: float, scan: Scan | None = None) -> StraightStep:
+    def step(self, pose: Pose2D, now_s: float, scan: Scan | None = None,
+             docked: bool | None = None) -> StraightStep:
+        """One control step; ``docked`` is the charger contacts' report (None: unknown)."""
         cfg = self.config
         if self.phase is _Phase.DONE:
             return StraightStep(0.0, 0.0, done=True)
+        if self._started_docked is None and docked is not None:
+            self._started_docked = docked
+        if docked and self._started_docked is False:
+            self.phase = _Phase.DONE
+            return StraightStep(0.0, 0.0, done=True, message="docked: the charger reports contact")
         if now_s - self.started_s > cfg.timeout_s:
             return StraightStep(0.0, 0.0, failure="stuck",
                                 message=f"straight move not done in {cfg.timeout_s:.0f} s")

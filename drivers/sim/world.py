@@ -204,22 +204,20 @@ def rasterise_segments(
     fy = (y - origin_xy[1]) / resolution_m
     col = np.floor(fx).astype(np.int64)
     row = np.floor(fy).astype(np.int64)
-    # Points on a cell boundary (to rounding) belong to the cells on both sides.
-    on_x = np.abs(fx - np.rint(fx)) < 1e-6
-    on_y = np.abs(fy - np.rint(fy)) < 1e-6
-    col_b = np.where(on_x, np.rint(fx).astype(np.int64) - 1, col)
-    row_b = np.where(on_y, np.rint(fy).astype(np.int64) - 1, row)
-    col_a = np.where(on_x, np.rint(fx).astype(np.int64), col)
-    row_a = np.where(on_y, np.rint(fy).astype(np.int64), row)
-    # On a corner (both boundaries), the two cells the point joins diagonally: a diagonal
-    # through a grid corner must not mark the other two.
-    corner = on_x & on_y
+    # A segment lying along a cell boundary (to rounding) belongs to the cells on both
+    # sides of it; a point of a crossing segment that happens to fall on a boundary, or
+    # the end of a wall there, does not (the wall would grow by a cell).
+    vertical = np.abs(s[:, 2] - s[:, 0]) < 1e-9
+    horizontal = np.abs(s[:, 3] - s[:, 1]) < 1e-9
+    on_x = vertical & (np.abs(fx - np.rint(fx)) < 1e-6)
+    on_y = horizontal & (np.abs(fy - np.rint(fy)) < 1e-6)
+    # On the boundary b the two cells are b - 1 and b; floor() gave one of them.
+    bx, by = np.rint(fx).astype(np.int64), np.rint(fy).astype(np.int64)
+    other_col = np.where(on_x, np.where(col == bx, bx - 1, bx), col)
+    other_row = np.where(on_y, np.where(row == by, by - 1, by), row)
     flat = grid.reshape(-1)
-    for r_, c_, keep in ((row_a, col_a, None), (row_b, col_b, None),
-                         (row_a, col_b, ~corner), (row_b, col_a, ~corner)):
+    for r_, c_ in ((row, col), (row, other_col), (other_row, col)):
         inside = (r_ >= 0) & (r_ < h) & (c_ >= 0) & (c_ < w)
-        if keep is not None:
-            inside &= keep
         flat[r_[inside] * w + c_[inside]] = OCCUPIED
     return grid
 

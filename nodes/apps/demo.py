@@ -253,7 +253,8 @@ def figure_png(session: zenoh.Session, path: Path, times: tuple[float, float], w
     img = Image.new("RGB", (2 * w, 2 * (h + label_h)), "white")
     draw = ImageDraw.Draw(img)
     for k, (what, t, cells) in enumerate(tiles):
-        grey = np.where(cells >= 0, 255 - np.clip(cells, 0, 100) * 255 // 100, 0).astype(np.uint8)
+        c = np.asarray(cells, dtype=np.int32)
+        grey = np.where(c >= 0, 255 - np.clip(c, 0, 100) * 255 // 100, 0).astype(np.uint8)
         rgb = np.stack([grey] * 3, axis=-1)
         rgb[cells < 0] = (200, 225, 245)
         tile = Image.fromarray(np.flipud(rgb), "RGB")  # row 0 is the map's bottom

@@ -209,3 +209,33 @@ def test_a_start_in_the_inflated_zone_is_planned_from_the_nearest_valid_point() 
     strict.set_costmap(cm)
     assert isinstance(strict.plan(near_wall, (4.0, 1.5, 0.0)), PlanFailed)
     assert isinstance(planner.plan((2.0, 0.02, 0.0), (4.0, 1.5, 0.0)), PlanFailed)
+
+
+
+def test_plans_keep_a_driveable_distance_from_a_door_frame() -> None:
+    """A 1 m doorway; with the lethal zone at the robot's radius + 8 cm (the planner
+    node's default) no plan comes nearer than 0.40 m to the frame's corners, whatever
+    way it crosses."""
+    from planner.costmap import build_costmap
+    from planner.global_planner import OmplPlanner, OmplPlannerConfig, seed_ompl
+    from planner.nav_link import PlannerConfig
+    from planner.robot import RobotModel
+    from planner.seams import Plan
+
+    assert PlannerConfig().costmap.inscribed_margin_m == 0.08
+    grid = np.zeros((100, 100), np.int8)  # 5 m x 5 m, a wall at y = 2.5 with a 1 m door
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 100
+    grid[50, :] = 100
+    grid[50, 40:60] = 0  # the doorway: x in [2.0, 3.0)
+    cm = build_costmap(grid, 0.05, (0.0, 0.0, 0.0), PlannerConfig().costmap, 0.35)
+    frame = np.array([(2.0, 2.5), (2.0, 2.55), (3.0, 2.5), (3.0, 2.55)])
+    for seed in range(3):
+        seed_ompl(seed)
+        planner = OmplPlanner(OmplPlannerConfig(), RobotModel())
+        planner.set_costmap(cm)
+        for start, goal in (((1.0, 1.0, 0.0), (4.0, 4.0, 0.0)), ((4.2, 1.2, 0.0), (0.8, 4.0, 0.0))):
+            plan = planner.plan(start, goal)
+            assert isinstance(plan, Plan)
+            xy = np.array([w[:2] for w in plan.waypoints])
+            gap = np.hypot(xy[:, None, 0] - frame[None, :, 0], xy[:, None, 1] - frame[None, :, 1])
+            assert gap.min() > 0.40, gap.min()

@@ -130,6 +130,6 @@ def test_build_makes_the_configured_plugins_for_the_robot() -> None:
     assert link.nav.controller.robot is robot  # type: ignore[attr-defined]
     prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
     assert prepared is not None
-    assert prepared.costmap.inscribed_radius_m == pytest.approx(0.35)  # 0.3 + 0.05
+    assert prepared.costmap.inscribed_radius_m == pytest.approx(0.38)  # 0.3 + 0.08
     with pytest.raises(ValueError, match="inscribed radius"):
         build(PlannerConfig(costmap=CostmapConfig(inflation_radius_m=0.2)), robot)

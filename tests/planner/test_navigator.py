@@ -161,8 +161,9 @@ def test_closed_door_in_scan_stops_robot_counts_recovery_and_reroutes() -> None:
 
 def test_a_door_shut_on_the_only_way_fails_no_path_after_one_look() -> None:
     """The map believes the way open; the laser sees it shut and there is no other:
-    one replan with the scan marked in proves it, and the goal fails ``no_path`` at once,
-    without rotating, backing up and waiting in front of a closed door."""
+    a replan with the scan marked in finds none, one wait (a person would have moved on)
+    and a second look confirm it, and the goal fails ``no_path``, without rotating and
+    backing up in front of a closed door."""
     nav = _nav()
     open_world = _grid()
     open_world[0:15, 60:61] = 100  # only the north passage remains
@@ -173,8 +174,8 @@ def test_a_door_shut_on_the_only_way_fails_no_path_after_one_look() -> None:
     log = _drive(nav, build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG), START, steps=900)
     final = log[-1][3]
     assert final.state is NavState.FAILED and final.failure == NavFailure.NO_PATH.value
-    assert final.recoveries == 1
-    assert nav.recovery.counts.get(RecoveryAction.REPLAN_WITH_SCAN, 0) == 1
+    assert final.recoveries == 2
+    assert nav.recovery.counts == {RecoveryAction.REPLAN_WITH_SCAN: 1, RecoveryAction.WAIT: 1}
 
 
 def test_gives_up_as_stuck_when_nothing_helps() -> None:

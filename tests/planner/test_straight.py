@@ -86,3 +86,14 @@ def test_far_off_the_line_is_a_failure() -> None:
     move = StraightMove(CFG, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.35, 0.0)
     s = move.step((0.5, 0.5, 0.0), 1.0)
     assert s.failure == "stuck" and "off the straight line" in s.message
+
+
+def test_docking_ends_when_the_charger_reports_contact() -> None:
+    move = StraightMove(CFG, (1.15, 9.75, 0.0), (0.55, 9.75, 0.0), 0.35, 0.0)
+    assert move.step((1.15, 9.75, 0.0), 0.0, docked=False).v_mps < 0
+    # The estimate says 10 cm to go; the contacts say the robot is on the charger.
+    s = move.step((0.65, 9.75, 0.0), 1.0, docked=True)
+    assert s.done and s.v_mps == 0.0 and "charger" in s.message
+    # Undocking starts on the charger: its contacts do not end the move.
+    off = StraightMove(CFG, (0.55, 9.75, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
+    assert off.step((0.55, 9.75, 0.0), 0.0, docked=True).v_mps > 0
