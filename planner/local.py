@@ -75,7 +75,9 @@ class DwaConfig:
             that stay more than radius + creep clearance from every hit point, and get
             no more than a grid cell closer, are admissible: the robot creeps along the
             edge of a doorway rather than freezing in it, but not at a wall.
-        lookahead_m: the carrot's distance along the plan.
+        lookahead_m, min_lookahead_m: the carrot's distance along the plan; the shorter
+            one when an obstacle is nearer than ``slow_clearance_m`` (a doorway), where a
+            far carrot pulls the robot across the corner it is turning round.
         local_grid_size_m, local_grid_resolution_m: the robot-centred scan grid.
         path_weight, progress_weight, heading_weight, clearance_weight, speed_weight,
             map_cost_weight: the scoring terms.
@@ -103,6 +105,7 @@ class DwaConfig:
     creep_speed_mps: float = 0.1
     creep_clearance_m: float = 0.02
     lookahead_m: float = 1.0
+    min_lookahead_m: float = 0.4
     local_grid_size_m: float = 6.0
     local_grid_resolution_m: float = 0.05
     path_weight: float = 1.0
@@ -309,7 +312,10 @@ class DwaController:
         seg = np.hypot(np.diff(px), np.diff(py))
         along = np.concatenate([[0.0], np.cumsum(seg)])
         i_near = int(np.argmin(np.hypot(px, py)))
-        i_carrot = int(np.searchsorted(along, along[i_near] + cfg.lookahead_m))
+        # In a tight spot (a doorway) a far carrot pulls the robot across the corner it is
+        # turning round; in the open it smooths the drive.
+        lookahead = cfg.min_lookahead_m if nearest < cfg.slow_clearance_m else cfg.lookahead_m
+        i_carrot = int(np.searchsorted(along, along[i_near] + lookahead))
         i_carrot = min(i_carrot, len(px) - 1)
         cx, cy = px[i_carrot], py[i_carrot]
         window = slice(i_near, i_carrot + 1)
