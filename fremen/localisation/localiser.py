@@ -50,6 +50,9 @@ from fremen.localisation.stamped import OdomBuffer, OdomSample
 __all__ = ["Localiser", "LocaliserConfig", "default_mcl", "PreparedMap", "ScanOutputs", "StampedPose"]
 
 
+RECOVERY_THRESHOLD = 0.5
+
+
 def default_mcl() -> MclConfig:
     """The filter settings the stack ships with, validated on the SCITOS-G5's odometry in
     the simulated office (``fremen-nav experiment sim-localisation``).
@@ -61,6 +64,10 @@ def default_mcl() -> MclConfig:
     driven; nav2's beam combination (1 + Σ p³) is so flat that the few beams which do see
     a doorway cannot pull it back. The product of beam likelihoods, softened by an exponent
     of 0.1 against correlated beams, and motion noise of 5 % keep it within centimetres.
+    Random particles are injected only when the likelihood drops by more than
+    ``recovery_threshold``: injecting at every dip kept KLD sampling at its 10 000-particle
+    maximum, too slow to use every scan at a 10× real-time factor (and skipped scans cost
+    accuracy), where tracking needs the minimum, 500.
     """
     return MclConfig(
         min_particles=500,
@@ -69,6 +76,7 @@ def default_mcl() -> MclConfig:
         update_min_a_rad=0.1,
         recovery_alpha_slow=0.001,
         recovery_alpha_fast=0.1,
+        recovery_threshold=RECOVERY_THRESHOLD,
         global_particles=100000,
         motion=OdometryMotionConfig(0.05, 0.05, 0.05, 0.05),
         sensor=SensorModelConfig(sigma_hit_m=0.2, max_beams=30, combine="product",

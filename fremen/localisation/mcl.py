@@ -63,6 +63,10 @@ class MclConfig:
         selective_resampling: resample only when N_eff < N / 2.
         recovery_alpha_slow, recovery_alpha_fast: Augmented MCL averaging rates; both
             > 0 enable random-particle injection (nav2 suggests 0.001 and 0.1).
+        recovery_threshold: inject only when 1 − w_fast / w_slow exceeds this (beyond the
+            paper's Table 8.3, which injects at any dip): a scan full of people lowers
+            the likelihood for a moment, and the few particles that dip injects over the
+            whole map hold KLD sampling at its maximum; a kidnapping lowers it for good.
         global_particles: particle count of :meth:`MonteCarloLocaliser.global_localisation`
             (None: ``max_particles``).
         motion: the odometry model.
@@ -81,6 +85,7 @@ class MclConfig:
     selective_resampling: bool = True
     recovery_alpha_slow: float = 0.0
     recovery_alpha_fast: float = 0.0
+    recovery_threshold: float = 0.0
     global_particles: int | None = None
     motion: OdometryMotionConfig = field(default_factory=OdometryMotionConfig)
     sensor: SensorModelConfig = field(default_factory=SensorModelConfig)
@@ -448,6 +453,8 @@ class MonteCarloLocaliser:
         w_diff = 0.0
         if cfg.recovery_alpha_slow > 0 and cfg.recovery_alpha_fast > 0 and self._w_slow > 0:
             w_diff = max(0.0, 1.0 - self._w_fast / self._w_slow)
+            if w_diff <= cfg.recovery_threshold:
+                w_diff = 0.0
         if w_diff > 0:
             inject = self._rng.random(m) < w_diff
             k = int(inject.sum())
