@@ -148,15 +148,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from nodes.experiments import door
-
     if args.what == "door":
-        report = door.run_door_experiment(Path(args.data))
-        print(door.format_table(report))
-        if args.json:
-            atomic_write_bytes(args.json, json.dumps(report, indent=2).encode())
-            print(f"wrote {args.json}")
-        return 0
+        from nodes.experiments import door
+
+        return door.main(args.data, args.json, args.plot, quick=args.quick, seed=args.seed)
     if args.what == "carmen":
         from nodes.bench.localiser import format_carmen_report
         from nodes.experiments.carmen import run_carmen_experiment
@@ -187,6 +182,13 @@ def cmd_import_carmen(args: argparse.Namespace) -> int:
                             overwrite=args.force)
     print(summary.text())
     return 0
+
+
+def _experiment_options(p: argparse.ArgumentParser, quick_help: str) -> None:
+    p.add_argument("--json", default=None, help="write the figures to this JSON file")
+    p.add_argument("--plot", default=None, help="write a PNG plot to this file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help=quick_help)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -250,8 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("experiment", help="reproduce the paper's experiments")
     exps = exp.add_subparsers(dest="what", required=True)
     door = exps.add_parser("door", help="the door-state prediction benchmark")
-    door.add_argument("--data", required=True)
-    door.add_argument("--json", default=None)
+    door.add_argument("--data", required=True, help="training_data.txt and test_*_K.txt pairs")
+    _experiment_options(door, "smaller candidate grids, for CI (<= 60 s)")
     door.set_defaults(func=cmd_experiment)
     carmen = exps.add_parser("carmen", help="localiser and bootstrap-mapper accuracy on a "
                              "CARMEN log with corrected poses")

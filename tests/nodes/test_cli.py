@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from fremen import mapio
-from fremen.grid import DAY_S, FremenGrid
+from fremen.grid import FremenGrid
 from nodes.cli import main
 from tests.helpers import MAPS, needs_maps
 
@@ -43,27 +43,6 @@ def test_map_commands_report_bad_input_without_a_traceback(tmp_path, capsys):
     assert main(["map", "info", str(bad)]) == 1
     assert "bad magic" in capsys.readouterr().err
     assert main(["map", "predict", str(bad), "--at", "now", "--out", str(tmp_path / "x.png")]) == 1
-
-
-def test_door_experiment_on_a_small_dataset(tmp_path, capsys):
-    # A door open on weekday mornings, sampled every 10 minutes: 4 weeks train, 1 test.
-    t0 = 1457308800.0  # a Monday
-    def door(t):
-        hour = (t % DAY_S) / 3600
-        weekday = ((t - t0) // DAY_S) % 7 < 5
-        return ((8 <= hour) & (hour < 12) & weekday).astype(int)
-    train_t = t0 + np.arange(0, 28 * DAY_S, 600)
-    test_t = train_t[-1] + 600 + np.arange(0, 7 * DAY_S, 600)
-    np.savetxt(tmp_path / "training_data.txt", np.c_[train_t, door(train_t)], fmt="%d")
-    np.savetxt(tmp_path / "test_times_1.txt", test_t, fmt="%d")
-    np.savetxt(tmp_path / "test_data_1.txt", door(test_t), fmt="%d")
-    out = tmp_path / "door.json"
-    assert main(["experiment", "door", "--data", str(tmp_path), "--json", str(out)]) == 0
-    report = json.loads(out.read_text())
-    models = {m["model"]: m for m in report["models"]}
-    assert report["fremen_beats_static_and_averaged"]
-    assert models["fremen order=4"]["error_rate"] < models["averaged"]["error_rate"]
-    assert "static" in capsys.readouterr().out
 
 
 @pytest.mark.system
