@@ -13,7 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
-from fremen.storage import StorageError, atomic_write_bytes
+from fremen.storage import StorageError
 from nodes.runtime import registry
 from nodes.runtime.config import ConfigError, load_stack
 
@@ -153,17 +153,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         return door.main(args.data, args.json, args.plot, quick=args.quick, seed=args.seed)
     if args.what == "carmen":
-        from nodes.bench.localiser import format_carmen_report
-        from nodes.experiments.carmen import run_carmen_experiment
+        from nodes.experiments import carmen
 
-        result = run_carmen_experiment(args.log, args.seed, subsample=args.subsample,
-                                       max_scans=args.max_scans,
-                                       run_bootstrap=not args.no_bootstrap)
-        print(format_carmen_report(result))
-        if args.json:
-            atomic_write_bytes(args.json, json.dumps(result, indent=2).encode())
-            print(f"wrote {args.json}")
-        return 0
+        return carmen.main(args.log, args.json, args.plot, quick=args.quick, seed=args.seed)
     return 2
 
 
@@ -258,11 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     carmen = exps.add_parser("carmen", help="localiser and bootstrap-mapper accuracy on a "
                              "CARMEN log with corrected poses")
     carmen.add_argument("log")
-    carmen.add_argument("--json", default=None)
-    carmen.add_argument("--seed", type=int, default=0)
-    carmen.add_argument("--subsample", type=int, default=1, help="use every k-th scan")
-    carmen.add_argument("--max-scans", type=int, default=None)
-    carmen.add_argument("--no-bootstrap", action="store_true", help="skip the bootstrap mapper")
+    _experiment_options(carmen, "the revisit split, 4 global starts, one bootstrap run (<= 60 s)")
     carmen.set_defaults(func=cmd_experiment)
     simloc = exps.add_parser("sim-localisation", help="localiser and patrol-mapper accuracy "
                              "in the simulated office (tracking, global, kidnapping, patrol map)")

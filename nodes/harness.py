@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -146,7 +147,7 @@ class Panel:
     ylim: tuple[float, float] | None = None
 
 
-def write_plot(path: str | Path, panels: Sequence[Panel], title: str = "",
+def write_plot(path: str | os.PathLike[str], panels: Sequence[Panel], title: str = "",
                panel_size: tuple[int, int] = (900, 300)) -> None:
     """Draw panels stacked vertically into a PNG (Pillow; no plotting library needed)."""
     from PIL import Image, ImageDraw

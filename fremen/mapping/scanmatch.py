@@ -11,14 +11,19 @@ stage at a quarter of those steps around the best coarse pose, with bilinear
 interpolation of the field so that the result is not tied to the cell lattice.
 
 The bootstrap mapper chains predictions from odometry, corrects each with the matcher
-against the map built so far, and inserts the scan at the corrected pose. It has no loop
-closure: drift grows with distance travelled, which is what the relative-error metric of
-Kümmerle et al. (2009) is insensitive to over short pose pairs.
+and inserts the scan at the corrected pose. It matches against a *local submap*, the
+endpoints of the keyframe scans of the last ``submap_travel_m`` of travel at their
+corrected poses, not against the whole map: without loop closure the whole map holds
+the drift of earlier visits, and a scan matched against a place seen long ago jumps to
+the old, drifted pose, which is exactly the error the relative metric of Kümmerle et al.
+(2009) measures over short pose pairs. The drift itself still grows with the distance
+travelled; that metric is insensitive to it.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -224,11 +229,25 @@ class BootstrapConfig:
         match: the scan matcher.
         min_score: a match scoring below this is not trusted (the odometry prediction
             is kept).
+        submap_travel_m: match against the keyframes of this much travel (odometry
+            path length) before the scan; None: against the whole map built so far.
+        keyframe_d_m, keyframe_a_rad: a scan joins the submap when the robot has moved
+            this far or turned this much since the last keyframe (so that the submap's
+            size does not grow with the scan rate).
     """
 
     mapper: OccupancyMapperConfig = field(default_factory=OccupancyMapperConfig)
     match: ScanMatchConfig = field(default_factory=ScanMatchConfig)
     min_score: float = 0.2
+    submap_travel_m: float | None = 20.0
+    keyframe_d_m: float = 0.2
+    keyframe_a_rad: float = math.radians(10.0)
+
+    def __post_init__(self) -> None:
+        if self.submap_travel_m is not None and not self.submap_travel_m > 0:
+            raise ValueError("submap_travel_m must be > 0 (or None)")
+        if self.keyframe_d_m < 0 or self.keyframe_a_rad < 0:
+            raise ValueError("keyframe_d_m and keyframe_a_rad must be >= 0")
 
 
 class BootstrapMapper:
@@ -252,6 +271,10 @@ class BootstrapMapper:
         self._odom: FloatArray | None = None
         self.matched = 0
         self.unmatched = 0
+        self._travel_m = 0.0
+        # Keyframes: (travel at the keyframe, its endpoints in the map frame (P, 2)).
+        self._keys: deque[tuple[float, FloatArray]] = deque()
+        self._key_odom: FloatArray | None = None
 
     @property
     def pose(self) -> FloatArray:
@@ -266,11 +289,18 @@ class BootstrapMapper:
         if self._odom is None:
             self._odom = odom.copy()
             self.mapper.insert(scan, self._pose)
+            self._keyframe(odom, scan)
             return self.pose
-        predicted = compose(self._pose, relative(self._odom, odom))
+        step = relative(self._odom, odom)
+        self._travel_m += math.hypot(step[0], step[1])
+        predicted = compose(self._pose, step)
         self._odom = odom.copy()
-        occ = self.mapper.occupied_mask(self.config.match.occupied_log_odds)
-        result = match_scan(occ, self.mapper.geometry, scan, predicted, self.config.match)
+        if self.config.submap_travel_m is None:
+            occ = self.mapper.occupied_mask(self.config.match.occupied_log_odds)
+            geometry = self.mapper.geometry
+        else:
+            occ, geometry = self._submap(scan, predicted)
+        result = match_scan(occ, geometry, scan, predicted, self.config.match)
         if result.matched and result.score >= self.config.min_score:
             self._pose = result.pose
             self.matched += 1
@@ -278,7 +308,48 @@ class BootstrapMapper:
             self._pose = predicted
             self.unmatched += 1
         self.mapper.insert(scan, self._pose)
+        self._keyframe(odom, scan)
         return self.pose
+
+    def _keyframe(self, odom: FloatArray, scan: LaserScan) -> None:
+        cfg = self.config
+        if cfg.submap_travel_m is None:
+            return
+        if self._key_odom is not None:
+            d = relative(self._key_odom, odom)
+            if math.hypot(d[0], d[1]) < cfg.keyframe_d_m and abs(d[2]) < cfg.keyframe_a_rad:
+                return
+        self._key_odom = odom.copy()
+        pts = scan_points(scan, cfg.match.max_points)
+        c, s = math.cos(self._pose[2]), math.sin(self._pose[2])
+        world = np.stack([self._pose[0] + c * pts[:, 0] - s * pts[:, 1],
+                          self._pose[1] + s * pts[:, 0] + c * pts[:, 1]], axis=1)
+        self._keys.append((self._travel_m, world))
+        while self._keys and self._travel_m - self._keys[0][0] > cfg.submap_travel_m:
+            self._keys.popleft()
+
+    def _submap(self, scan: LaserScan,
+                predicted: FloatArray) -> tuple[npt.NDArray[np.bool_], MapGeometry]:
+        """The keyframes' endpoints as an obstacle mask around them and the prediction."""
+        res = self.mapper.geometry.resolution_m
+        pts = np.concatenate([w for _, w in self._keys]) if self._keys else np.zeros((0, 2))
+        reach = float(np.max(np.hypot(*scan_points(scan, self.config.match.max_points).T),
+                             initial=0.0))
+        margin = self.config.match.search_xy_m + 3 * self.config.match.sigma_m + 1.0
+        lo = np.minimum(pts.min(axis=0, initial=np.inf), predicted[:2] - reach) - margin
+        hi = np.maximum(pts.max(axis=0, initial=-np.inf), predicted[:2] + reach) + margin
+        # On the global grid's lattice, so that the submap's cells are the map's.
+        ox, oy = self.mapper.geometry.origin[:2]
+        x0 = ox + math.floor((lo[0] - ox) / res) * res
+        y0 = oy + math.floor((lo[1] - oy) / res) * res
+        w = max(2, math.ceil((hi[0] - x0) / res))
+        h = max(2, math.ceil((hi[1] - y0) / res))
+        geometry = MapGeometry((h, w), res, (x0, y0, 0.0))
+        occ = np.zeros((h, w), dtype=bool)
+        col = np.floor((pts[:, 0] - x0) / res).astype(np.intp)
+        row = np.floor((pts[:, 1] - y0) / res).astype(np.intp)
+        occ[row, col] = True
+        return occ, geometry
 
 
 def align_to_map(

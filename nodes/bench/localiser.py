@@ -7,8 +7,6 @@ writes the JSON. Also the table of ``fremen-nav experiment carmen``.
 
 from __future__ import annotations
 
-from typing import Any
-
 from nodes.bench import localiser_cases as core
 from nodes.harness import Figure, report
 
@@ -52,18 +50,3 @@ def main(what: str, json_path: str | None, quick: bool = False) -> int:
     report(f"fremen-nav bench {what}{' (quick)' if quick else ''}", what, figures, json_path)
     return 0
 
-
-def format_carmen_report(result: dict[str, Any]) -> str:
-    """The figures of :func:`nodes.experiments.carmen.run_carmen_experiment` as a table."""
-    lines = [
-        f"fremen-nav experiment carmen: {result['log']} ({result['scans']} scans, "
-        f"seed {result['seed']})",
-        f"{'figure':<52}{'value':>10}  {'unit':<6}  target",
-    ]
-    for f in result["figures"]:
-        lines.append(f"{f['name']:<52}{f['value']:>10.4g}  {f['unit']:<6}  {f['target']}")
-    timings = result.get("timings_s", {})
-    if timings:
-        lines.append("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
-    lines += [f"note: {n}" for n in result.get("notes", [])]
-    return "\n".join(lines)

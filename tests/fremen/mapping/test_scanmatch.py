@@ -8,6 +8,7 @@ import numpy as np
 
 from fremen.localisation import relative
 from fremen.mapping import (
+    BootstrapConfig,
     BootstrapMapper,
     OccupancyMapper,
     ScanMatchConfig,
@@ -67,3 +68,31 @@ def test_bootstrap_beats_odometry_drift() -> None:
     err = np.hypot(*(np.array(est)[-1, :2] - truth[-1][:2]))
     assert err < 0.05
     assert boot.matched >= 12
+
+
+def test_bootstrap_submap_keeps_only_recent_keyframes() -> None:
+    geo = room_geometry()
+    cfg = BootstrapConfig(submap_travel_m=1.0, keyframe_d_m=0.2)
+    boot = BootstrapMapper(geo, cfg, initial_pose=(2.0, 2.5, 0.0))
+    # 0.1 m steps along x: about every other scan is a keyframe.
+    truth = [np.array([2.0 + 0.1 * i, 2.5, 0.0]) for i in range(25)]
+    est = [boot.add(t - truth[0], room_scan(t, n_beams=720)) for t in truth]
+    travel = np.array([k for k, _ in boot._keys])
+    assert 0.6 <= travel[-1] - travel[0] <= 1.0
+    assert np.all(np.diff(travel) >= 0.2 - 1e-9) and 4 <= travel.size <= 6
+    assert boot.matched == 24
+    err = np.hypot(*(est[-1][:2] - truth[-1][:2]))
+    # Against the whole map instead: as good in this static room (the room's rendering
+    # puts both a few centimetres off).
+    whole = BootstrapMapper(geo, BootstrapConfig(submap_travel_m=None), initial_pose=truth[0])
+    last = [whole.add(t - truth[0], room_scan(t, n_beams=720)) for t in truth][-1]
+    assert err < 0.05 and err <= np.hypot(*(last[:2] - truth[-1][:2])) + 0.01
+
+
+def test_bootstrap_config_refuses_bad_submaps() -> None:
+    import pytest
+
+    with pytest.raises(ValueError):
+        BootstrapConfig(submap_travel_m=0.0)
+    with pytest.raises(ValueError):
+        BootstrapConfig(keyframe_d_m=-1.0)

@@ -1,16 +1,21 @@
-"""A short, subsampled run of the real-data accuracy experiment on ACES."""
+"""The real-data experiment: its pure parts on literal data, and a quick run on ACES."""
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from nodes.cli import main
+from nodes.experiments import carmen
 from nodes.experiments.carmen import (
-    figure_value,
+    NOISE_LEVELS,
+    REVISITS,
+    first_traversal,
     relative_errors,
-    run_carmen_experiment,
     synthesise_odometry,
 )
 from tests.helpers import ACES, needs_aces
@@ -26,24 +31,71 @@ def test_relative_errors_and_odometry_model() -> None:
     np.testing.assert_allclose(odo, ref - ref[0], atol=1e-12)
     noisy = synthesise_odometry(ref, np.random.default_rng(0))
     assert not np.allclose(noisy, odo)
+    # A constant 10 % scale error is 0.1 m over every 1 m pair.
+    t, _ = relative_errors(ref * np.array([1.1, 1.0, 1.0]), ref)
+    np.testing.assert_allclose(t, 0.1, atol=1e-9)
 
 
-def test_needs_poses(tmp_path: Path) -> None:
+def test_first_traversal_marks_the_second_lap() -> None:
+    # Two laps of a 10 m × 10 m square, a pose every metre.
+    side = np.arange(10.0)
+    lap = np.concatenate([
+        np.c_[side, np.zeros(10)], np.c_[np.full(10, 10.0), side],
+        np.c_[10 - side, np.full(10, 10.0)], np.c_[np.zeros(10), 10 - side]])
+    poses = np.c_[np.concatenate([lap, lap + 0.05]), np.zeros(80)]
+    first = first_traversal(poses, radius_m=1.5, travel_m=10.0)
+    # The first lap's last pose is already back within 1.5 m of the start.
+    assert first[:39].all() and not first[39:].any()
+    # Neighbours along the path are never revisits, however close.
+    assert first_traversal(poses[:20], radius_m=5.0, travel_m=10.0).all()
+
+
+def test_a_log_without_poses_is_a_clear_error(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / "empty.log"
     p.write_text("ODOM 0 0 0 0 0 0 1 h 1\n")
-    with pytest.raises(ValueError):
-        run_carmen_experiment(p)
+    assert main(["experiment", "carmen", str(p), "--quick"]) == 1
+    assert "laser messages with poses" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def aces_quick(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    out = tmp_path_factory.mktemp("carmen")
+    js, png = out / "carmen.json", out / "carmen.png"
+    assert carmen.main(str(ACES), str(js), str(png), quick=True, seed=0) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    return json.loads(js.read_text())
 
 
 @needs_aces
-def test_aces_short_run() -> None:
-    res = run_carmen_experiment(ACES, rng_seed=1, max_scans=120, run_bootstrap=True)
-    assert res["scans"] == 120
-    names = {f["name"] for f in res["figures"]}
-    assert (
-        "localiser position RMSE" in names
-        and "bootstrap mean relative translational error (1 m)" in names
-    )
-    assert figure_value(res, "localiser position RMSE") < 0.08
-    assert figure_value(res, "bootstrap mean relative translational error (1 m)") < 0.15
-    assert all({"name", "value", "unit", "target"} <= set(f) for f in res["figures"])
+def test_aces_quick_localisation_on_a_map_built_earlier(aces_quick: dict) -> None:
+    figs = {f["name"]: f for f in aces_quick["figures"]}
+    assert all({"name", "value", "unit", "target", "met"} <= set(f) for f in figs.values())
+    for lv in NOISE_LEVELS:
+        head = f"localisation, {REVISITS}, odometry noise {lv.name}"
+        rmse = figs[f"{head}: position RMSE within coverage"]
+        assert rmse["target"] == "<= 0.08" and rmse["met"], rmse
+        assert figs[f"{head}: scored scans"]["value"] >= 50
+        assert 0.0 <= figs[f"{head}: share of scored scans outside coverage"]["value"] <= 0.5
+
+
+@needs_aces
+def test_aces_quick_global_localisation(aces_quick: dict) -> None:
+    figs = {f["name"]: f for f in aces_quick["figures"]}
+    share = next(f for n, f in figs.items() if n.startswith("global localisation (noise"))
+    assert share["met"] and share["value"] >= 0.8
+    assert figs["global localisation: starts"]["value"] == 4
+    assert all(e is not None and e <= 0.5 for e in aces_quick["global_errors_m"])
+
+
+@needs_aces
+def test_aces_quick_bootstrap_beats_its_odometry(aces_quick: dict) -> None:
+    figs = {f["name"]: f for f in aces_quick["figures"]}
+    lv = NOISE_LEVELS[0].name
+    boot = figs[f"bootstrap mapper, noise {lv}: relative translational error (1 m)"]
+    odo = figs[f"odometry, noise {lv}: relative translational error (1 m)"]
+    assert boot["met"] and boot["value"] < odo["value"]
+    assert figs[f"bootstrap / odometry translational error, noise {lv}"]["value"] <= 1.0
+    rot = figs[f"bootstrap mapper, noise {lv}: relative rotational error (1 m)"]["value"]
+    assert rot < figs[f"odometry, noise {lv}: relative rotational error (1 m)"]["value"]
+    assert math.isfinite(aces_quick["runtime_s"])
