@@ -67,10 +67,14 @@ def strongest_period(times_s: FloatArray, residual: FloatArray,
     cand = np.asarray([p for p in candidates_s if p not in set(exclude)], dtype=np.float64)
     if cand.size == 0:
         raise ValueError("no candidate period left")
-    ph = np.mod(times_s[:, None], cand[None, :]) * (2.0 * np.pi / cand)[None, :]
     r = residual - residual.mean()
-    amp = np.abs(r @ np.cos(ph) - 1j * (r @ np.sin(ph))) / times_s.size
-    return float(cand[int(np.argmax(amp))])
+    spec = np.zeros(cand.size, dtype=np.complex128)
+    # In chunks of samples: months of minute samples × 168 periods would be gigabytes.
+    for lo in range(0, times_s.size, 8192):
+        t, rc = times_s[lo:lo + 8192], r[lo:lo + 8192]
+        ph = np.mod(t[:, None], cand[None, :]) * (2.0 * np.pi / cand)[None, :]
+        spec += rc @ np.cos(ph) - 1j * (rc @ np.sin(ph))
+    return float(cand[int(np.argmax(np.abs(spec)))])
 
 
 # ---------------------------------------------------------------------- mixtures

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from fremen.localisation import relative
 from fremen.mapping import (
@@ -90,8 +91,6 @@ def test_bootstrap_submap_keeps_only_recent_keyframes() -> None:
 
 
 def test_bootstrap_config_refuses_bad_submaps() -> None:
-    import pytest
-
     with pytest.raises(ValueError):
         BootstrapConfig(submap_travel_m=0.0)
     with pytest.raises(ValueError):

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from nodes.cli import main
-from nodes.experiments import carmen
 from nodes.experiments.carmen import (
     NOISE_LEVELS,
     REVISITS,
@@ -62,7 +61,8 @@ def test_a_log_without_poses_is_a_clear_error(tmp_path: Path,
 def aces_quick(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("carmen")
     js, png = out / "carmen.json", out / "carmen.png"
-    assert carmen.main(str(ACES), str(js), str(png), quick=True, seed=0) == 0
+    assert main(["experiment", "carmen", str(ACES), "--quick", "--json", str(js),
+                 "--plot", str(png), "--seed", "0"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     return json.loads(js.read_text())
 

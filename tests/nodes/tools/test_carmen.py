@@ -83,16 +83,3 @@ def test_aces_gets_synthetic_odometry(tmp_path: Path) -> None:
     assert s.odometry_source.startswith("synthetic") and s.scans == s.odometry == 440
     n = Counter(k for k, _, _ in read_bag(tmp_path / "aces"))
     assert n == {"robot/scan": 440, "robot/odom": 440, "robot/ground_truth": 440}
-
-
-@needs_aces
-def test_experiment_carmen_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    out = tmp_path / "exp.json"
-    assert main(["experiment", "carmen", str(ACES), "--json", str(out), "--subsample", "4",
-                 "--max-scans", "60", "--no-bootstrap"]) == 0
-    text = capsys.readouterr().out
-    assert "localiser position RMSE" in text
-    import json
-
-    figures = {f["name"]: f for f in json.loads(out.read_text())["figures"]}
-    assert figures["localiser position RMSE"]["value"] < 0.3
