@@ -16,11 +16,20 @@ compares *structure with a tolerance in distance*, like a chamfer match:
   farther than ``tolerance_cells`` from every occupied cell of the patrol map: walls the
   model is certain of and the robot looked at, but did not see where they should be.
 
-The score is the larger of the two, in [0, 1]. A misregistered map moves every wall that
-is not parallel to the error, so both shares grow with the error until the tolerance is
-exceeded everywhere; a map one cell off scores as a perfectly registered one; doors,
-cupboards, chairs and people that the model has learnt to expect add little. Distances
-use the localiser's exact capped distance transform.
+A misregistered map moves every wall that is not parallel to the error, so both shares
+grow with the error; doors, cupboards, chairs and people that the model has learnt to
+expect add little. But along a corridor a shift moves only the few cells at door frames
+and wall ends, and the shares hardly notice. So the score has a third part:
+
+* ``registration``: the patrol map's structure is matched against the model's likely
+  structure (p ≥ 0.5) over shifts of up to ``register_within_m`` (a chamfer match on the
+  distance transform, capped at ``register_cap_m``). When the best shift is more than
+  ``register_tolerance_m`` from none, the part is the share of the chamfer cost that
+  shift removes: a map 0.3 m off along a corridor is matched far better 0.3 m back,
+  however few cells say so.
+
+The score is the largest of the three, in [0, 1]. A map one cell off scores as a
+perfectly registered one. Distances use the localiser's exact capped distance transform.
 """
 
 from __future__ import annotations
@@ -47,6 +56,11 @@ class AnomalyScoreConfig:
         sure_probability: the model is sure a cell is occupied at or above it.
         min_structure_cells: with fewer occupied cells on a side, that side's share is
             not computed (too little evidence either way).
+        register_within_m, register_step_m: the shifts the registration tries (each axis,
+            m); 0 turns it off.
+        register_tolerance_m: a best shift this small is no misregistration.
+        register_cap_m: chamfer distances are capped here (a change is not an offset).
+        register_points: the patrol map's occupied cells used, evenly thinned to this.
     """
 
     tolerance_cells: float = 2.0
@@ -54,6 +68,11 @@ class AnomalyScoreConfig:
     possible_probability: float = 0.2
     sure_probability: float = 0.8
     min_structure_cells: int = 20
+    register_within_m: float = 1.0
+    register_step_m: float = 0.05
+    register_tolerance_m: float = 0.15
+    register_cap_m: float = 0.3
+    register_points: int = 3000
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance_cells) and self.tolerance_cells >= 0):
@@ -64,6 +83,10 @@ class AnomalyScoreConfig:
             raise ValueError("need 0 < possible_probability <= sure_probability <= 1")
         if self.min_structure_cells < 1:
             raise ValueError("min_structure_cells must be >= 1")
+        if self.register_within_m < 0 or not self.register_step_m > 0 or \
+                self.register_tolerance_m < 0 or not self.register_cap_m > 0 or \
+                self.register_points < 1:
+            raise ValueError("registration settings must be >= 0 (steps, cap, points > 0)")
 
 
 @dataclass(frozen=True)
@@ -71,11 +94,15 @@ class AnomalyScore:
     """A patrol map's score against a prediction, with its two parts.
 
     Attributes:
-        score: max(unexplained, missing), in [0, 1]; 1.0 when nothing can be compared.
+        score: max(unexplained, missing, registration), in [0, 1]; 1.0 when nothing can
+            be compared.
         unexplained: share of the patrol map's occupied cells the model does not explain.
         missing: share of the model's sure, observed structure the patrol map lacks.
         observed_structure: occupied cells in the patrol map.
         model_structure: sure-occupied model cells the patrol map observed.
+        registration: share of the chamfer cost the best shift removes, when that shift
+            is beyond the tolerance (else 0).
+        offset_m: the best shift (dx, dy) in the map frame, m.
     """
 
     score: float
@@ -83,6 +110,8 @@ class AnomalyScore:
     missing: float
     observed_structure: int
     model_structure: int
+    registration: float = 0.0
+    offset_m: tuple[float, float] = (0.0, 0.0)
 
 
 def _far(targets: npt.NDArray[np.bool_], sources: npt.NDArray[np.bool_], tol: float) -> npt.NDArray[np.bool_]:
@@ -130,4 +159,39 @@ def score_patrol_map(
         float(_far(obs >= cfg.occupied_value, sure, cfg.tolerance_cells).mean())
         if n_sure >= cfg.min_structure_cells else 0.0
     )
-    return AnomalyScore(max(unexplained, missing), unexplained, missing, n_occ, n_sure)
+    registration, offset = _registration(occ, known_pred & (pred >= 0.5), cfg)
+    return AnomalyScore(max(unexplained, missing, registration), unexplained, missing, n_occ,
+                        n_sure, registration, offset)
+
+
+def _registration(
+    occ: npt.NDArray[np.bool_], likely: npt.NDArray[np.bool_], cfg: AnomalyScoreConfig,
+    resolution_m: float = 0.05,
+) -> tuple[float, tuple[float, float]]:
+    """The best shift of ``occ`` onto ``likely`` (cells) and the share of the chamfer
+    cost it removes, 0 when within the tolerance. Shifts in cells; the resolution only
+    converts the config's metres (the grid's own: the map server's are 5 cm)."""
+    if cfg.register_within_m <= 0 or not occ.any() or not likely.any():
+        return 0.0, (0.0, 0.0)
+    step = max(1, int(round(cfg.register_step_m / resolution_m)))
+    k = int(cfg.register_within_m / resolution_m) // step
+    cap = max(1, int(math.ceil(cfg.register_cap_m / resolution_m)))
+    d = np.sqrt(capped_squared_distance(likely, cap).astype(np.float64))
+    pts = np.argwhere(occ)
+    if pts.shape[0] > cfg.register_points:
+        pts = pts[:: int(math.ceil(pts.shape[0] / cfg.register_points))]
+    # Pad by the largest shift at the cap: what is moved off the map matches nothing.
+    pad = int(k * step)
+    d = np.pad(d, pad, constant_values=float(cap))
+    offs = np.arange(-k, k + 1) * step
+    cols = pts[:, 1][None, :] + pad + offs[:, None]  # (S, N)
+    cost = np.empty((offs.size, offs.size))
+    for i, dr in enumerate(offs):
+        rows = pts[:, 0] + pad + dr
+        cost[i] = d[rows[None, :], cols].mean(axis=1)
+    c0 = cost[k, k]
+    bi, bj = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
+    dy, dx = float(offs[bi] * resolution_m), float(offs[bj] * resolution_m)
+    if math.hypot(dx, dy) <= cfg.register_tolerance_m + 1e-9 or c0 <= 0:
+        return 0.0, (dx, dy)
+    return float((c0 - cost[bi, bj]) / c0), (dx, dy)

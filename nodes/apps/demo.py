@@ -39,12 +39,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 import zenoh
 
 from fremen import mapio
+from fremen.gate import GateConfig
+from fremen.grid import DEFAULT_PERIODS_S
 from fremen.storage import atomic_write_bytes
 from nodes.apps.observer import StackObserver
+from nodes.experiments.gate import PatrolMapRecord, gate_roc, roc_figures
 from nodes.harness import Figure, format_table
 from nodes.runtime import keys, messages, registry
 from nodes.runtime.config import ZenohConfig
@@ -216,12 +220,16 @@ def held_out_times(cfg: DemoConfig, start_s: float, utc_offset_s: float) -> list
 
 
 def prediction_errors(session: zenoh.Session, times: list[float], world: Any,
-                      origin: tuple[float, float], shape: tuple[int, int]) -> dict[str, float]:
-    """Mean |p − s| on the cells whose true state changes over ``times``, per model."""
+                      origin: tuple[float, float], shape: tuple[int, int],
+                      observed: npt.NDArray[np.bool_] | None) -> dict[str, float]:
+    """Mean |p − s| per model on the cells whose true state changes over ``times`` and
+    that the patrols have seen (a room never entered cannot be learnt, by any model)."""
     truth = np.stack([world.rasterise(t, RESOLUTION_M, origin, shape) for t in times])
     inside = np.all(truth >= 0, axis=0)
     occ = truth == 100
     changing = inside & occ.any(axis=0) & ~occ.all(axis=0)
+    if observed is not None:
+        changing &= observed
     out: dict[str, float] = {"changing_cells": float(changing.sum())}
     for model in ("fremen", "averaged", "static"):
         errs = []
@@ -344,6 +352,31 @@ def summary_figures(cfg: DemoConfig, rows: list[dict[str, Any]], obs: StackObser
     return figs
 
 
+def gate_calibration(cfg: DemoConfig, obs: StackObserver, world: Any, seed_yaml: Path,
+                     start_s: float) -> list[Figure]:
+    """The gate's ROC on this run's own patrol maps (:mod:`nodes.experiments.gate`),
+    leaving out the patrols whose maps were knocked on purpose; the maps are kept in
+    ``patrol_maps.npz`` for ``fremen-nav experiment gate``."""
+    injected = {pid for pid, _ in cfg.inject_failure}
+    _, reports, _ = obs.snapshot()
+    ends = {round(messages.stamp_to_s(r.end), 3): int(r.patrol_id) for r in reports}
+    maps = obs.maps()
+    keep = [(t, c) for t, c in maps if ends.get(round(t, 3)) not in injected]
+    if len(keep) < 4:
+        return []
+    seed, meta = mapio.load_map_yaml(seed_yaml)
+    dock = load_robot().dock.pose
+    np.savez_compressed(cfg.out / "patrol_maps.tmp.npz", times=np.array([t for t, _ in keep]),
+                        cells=np.stack([c for _, c in keep]), seed=seed,
+                        seed_t=start_s - 3600.0, dock=np.array(dock),
+                        resolution=meta.resolution_m, origin=np.array(meta.origin[:2]))
+    os.replace(cfg.out / "patrol_maps.tmp.npz", cfg.out / "patrol_maps.npz")
+    records = [PatrolMapRecord(t, c, dock) for t, c in keep]
+    roc = gate_roc(seed, start_s - 3600.0, records, meta.resolution_m, meta.origin[:2],
+                   DEFAULT_PERIODS_S)
+    return roc_figures(roc, GateConfig().max_score)
+
+
 def run_demo(cfg: DemoConfig) -> int:
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
@@ -400,12 +433,13 @@ def run_demo(cfg: DemoConfig) -> int:
             rows = patrol_rows(obs)
             times = held_out_times(cfg, start_s, utc)
             try:
-                pred = prediction_errors(session, times, world, origin, shape)
+                pred = prediction_errors(session, times, world, origin, shape, obs.observed())
                 figure_png(session, out / "demo.png", (times[0], times[len(times) // 2 + 1]),
                            world, origin, shape, utc)
             except ServiceError as exc:
                 print(f"fremen-nav demo: no predictions: {exc}", file=sys.stderr)
             figures = summary_figures(cfg, rows, obs, pred)
+            figures += gate_calibration(cfg, obs, world, seed_yaml, start_s)
             obs.close()
         finally:
             session.close()

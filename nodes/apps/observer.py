@@ -100,7 +100,11 @@ class StackObserver:
         self.events: list[Any] = []
         self.nav_failures: list[Any] = []
         self.battery: float | None = None
+        #: The patrol maps seen: (stamp s, cells (H, W) int8), in order.
+        self.patrol_maps: list[tuple[float, npt.NDArray[np.int8]]] = []
         self._subs = [
+            session.declare_subscriber(keys.PATROL_MAP.key(ns),
+                                       self._wrap(keys.PATROL_MAP, self._patrol_map)),
             session.declare_subscriber(keys.CLOCK.key(ns), self._wrap(keys.CLOCK, self._clock)),
             session.declare_subscriber(keys.GROUND_TRUTH.key(ns),
                                        self._wrap(keys.GROUND_TRUTH, self._truth)),
@@ -159,6 +163,31 @@ class StackObserver:
     def _report(self, msg: Any) -> None:
         if not any(r.patrol_id == msg.patrol_id for r in self.reports):
             self.reports.append(msg)
+
+    def _patrol_map(self, msg: Any) -> None:
+        try:
+            cells, _, _, t = messages.grid_of(msg)
+        except messages.MessageError:
+            self.decode_errors += 1
+            return
+        if not any(t == old for old, _ in self.patrol_maps):
+            self.patrol_maps.append((t, cells.copy()))
+
+    def maps(self) -> list[tuple[float, npt.NDArray[np.int8]]]:
+        """The patrol maps seen so far, (stamp s, cells), in order."""
+        with self._lock:
+            return list(self.patrol_maps)
+
+    def observed(self) -> npt.NDArray[np.bool_] | None:
+        """Cells any patrol map has observed (known), or None before the first."""
+        maps = [c for _, c in self.maps()]
+        if not maps:
+            return None
+        out = np.zeros(maps[0].shape, dtype=bool)
+        for c in maps:
+            if c.shape == out.shape:
+                out |= c >= 0
+        return out
 
     def _event(self, msg: Any) -> None:
         self.events.append(msg)

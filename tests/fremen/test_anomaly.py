@@ -99,4 +99,27 @@ def test_score_is_a_share(shift: float, frac: float) -> None:
     r = score_patrol_map(shifted(MAP, shift, frac * shift), PRED,
                          AnomalyScoreConfig(tolerance_cells=2.0))
     assert 0.0 <= r.unexplained <= 1.0 and 0.0 <= r.missing <= 1.0
-    assert r.score == max(r.unexplained, r.missing)
+    assert r.score == max(r.unexplained, r.missing, r.registration)
+    assert 0.0 <= r.registration <= 1.0
+
+
+def corridor() -> np.ndarray:
+    """A 1.5 m corridor, 20 m long, with doorways: along it, a shift moves little."""
+    g = np.full((60, 440), -1, np.int8)
+    g[15:45, 20:420] = 0
+    g[15, 20:420] = 100
+    g[45, 20:420] = 100
+    for x in range(60, 400, 60):
+        g[15, x : x + 20] = 0  # doorways in one wall
+    return g
+
+
+def test_a_shift_along_a_corridor_is_caught_by_registration() -> None:
+    c = corridor()
+    pred = np.where(c >= 0, c / 100.0, np.nan)
+    for cells, caught in ((0, False), (2, False), (3, False), (6, True), (10, True), (20, True)):
+        r = score_patrol_map(shifted(c, 0, cells), pred)
+        assert (r.registration > 0.3) == caught, (cells, r)
+        if caught:
+            # The structure shares barely move; the registration finds the shift back.
+            assert r.unexplained < 0.2 and abs(r.offset_m[0] + 0.05 * cells) < 1e-9
