@@ -46,6 +46,7 @@ class SimNodeConfig:
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
         warp_idle_s: sim seconds of docked idleness before a warp.
         warp_align_s: warps end on multiples of this in local time (0: no alignment).
+        warp_hours: warps end at the next of these local hours (the patrol schedule's).
         laser_drop_period_s: fault injection, sim s: the laser drops its TCP clients this
             often (0: never).
     """
@@ -64,6 +65,7 @@ class SimNodeConfig:
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
     warp_align_s: float = 0.0
+    warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -73,7 +75,7 @@ class SimNodeConfig:
 
     def runner(self) -> RunnerConfig:
         return RunnerConfig(self.real_time_factor, self.warp_when_docked_s, self.warp_idle_s,
-                            self.warp_align_s, self.laser_drop_period_s)
+                            self.warp_align_s, self.warp_hours, self.laser_drop_period_s)
 
 
 def build_robot(stack: StackConfig, cfg: SimNodeConfig) -> SimulatedRobot:

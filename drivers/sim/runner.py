@@ -31,6 +31,9 @@ class RunnerConfig:
         warp_align_s: when > 0, a warp ends at the next multiple of this in the world's
             local time (at most ``warp_when_docked_s`` ahead), so that a patrol scheduled
             on the hour starts on the hour.
+        warp_hours: when given, a warp ends at the next of these local hours of the day
+            (at most ``warp_when_docked_s`` ahead): the patrol schedule's, so that a night
+            passes in one jump.
         laser_drop_period_s: sim seconds between laser client drops (0: never).
         report_period_s: wall seconds between real-time-factor reports.
         max_lag_s: sim seconds behind schedule after which the schedule is re-anchored.
@@ -41,6 +44,7 @@ class RunnerConfig:
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
     warp_align_s: float = 0.0
+    warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
     report_period_s: float = 10.0
     max_lag_s: float = 1.0
@@ -112,7 +116,13 @@ class SimRunner:
         if r.t_s - self._idle_since < cfg.warp_idle_s:
             return 0.0
         jump = cfg.warp_when_docked_s
-        if cfg.warp_align_s > 0:
+        if cfg.warp_hours:
+            local = r.t_s + r.world.utc_offset_s
+            day = local % 86400.0
+            ahead = [(h * 3600.0 - day) % 86400.0 for h in cfg.warp_hours]
+            jump = min(jump, min(a for a in ahead if a > 1e-6) if any(a > 1e-6 for a in ahead)
+                       else 86400.0)
+        elif cfg.warp_align_s > 0:
             local = r.t_s + r.world.utc_offset_s
             to_boundary = cfg.warp_align_s - (local % cfg.warp_align_s)
             jump = min(jump, to_boundary)

@@ -38,6 +38,19 @@ def test_aligned_warps_end_on_the_hour_of_local_time() -> None:
     assert all(b - a == pytest.approx(3600.0) for a, b in zip(ends, ends[1:], strict=False))
 
 
+def test_warps_end_at_the_schedules_hours() -> None:
+    r = robot()
+    cfg = RunnerConfig(warp_when_docked_s=86400.0, warp_idle_s=2.0, warp_hours=(10.0, 15.0))
+    run = SimRunner(r, cfg, wall_s=0.0)
+    ends = []
+    for k in range(1, 40):
+        tick = run.tick(0.5 * k)
+        if tick.warped_s:
+            ends.append((tick.t_s + r.world.utc_offset_s) % 86400.0 / 3600.0)
+    assert len(ends) >= 3
+    assert all(min(abs(h - 10.0), abs(h - 15.0)) < 1e-6 for h in ends)
+
+
 def test_falling_behind_re_anchors_instead_of_spiralling() -> None:
     r = robot()
     t0 = r.t_s
