@@ -120,6 +120,11 @@ class PatrolConfig:
         utc_offset_s: the time zone of the schedule's hours, east of UTC.
         low_battery_fraction: below it the patrol goes home.
         start_battery_fraction: no patrol starts below it.
+        dock_attempts: how many times the return to the pre-dock pose and the docking
+            move are tried before the patrol ends undocked (a person in the way, a
+            charger missed).
+        dock_approach_m: the docking move starts only within this of the pre-dock pose;
+            farther, the robot goes there again first.
     """
 
     waypoints: tuple[Pose2D, ...]
@@ -129,6 +134,8 @@ class PatrolConfig:
     utc_offset_s: float = 0.0
     low_battery_fraction: float = 0.2
     start_battery_fraction: float = 0.5
+    dock_attempts: int = 3
+    dock_approach_m: float = 0.5
 
     @property
     def undock_pose(self) -> Pose2D:
@@ -225,6 +232,7 @@ class _PatrolStats:
     low_battery: bool = False
     estops: int = 0
     docked: bool = False
+    dock_tries: int = 0
     # Counts per goal, so that repeated status messages for one goal aren't summed.
     per_goal: dict[int, tuple[int, int]] = field(default_factory=dict)
 
@@ -288,6 +296,17 @@ class PatrolExecutive:
             )
         self.phase = PatrolPhase.RETURNING
         return self._new_goal(self.config.undock_pose, "pre-dock")
+
+    def _retry_dock(self, now_s: float) -> PatrolOutput:
+        """The way home or onto the charger failed: try again from the pre-dock pose,
+        up to ``dock_attempts`` times, then end the patrol undocked."""
+        st = self._stats
+        assert st is not None
+        st.dock_tries += 1
+        if st.dock_tries >= self.config.dock_attempts:
+            return self._finish(now_s)
+        self.phase = PatrolPhase.RETURNING
+        return self._out(goal=self._new_goal(self.config.undock_pose, "pre-dock"))
 
     def _finish(self, now_s: float) -> PatrolOutput:
         st = self._stats
@@ -388,11 +407,17 @@ class PatrolExecutive:
                 st.missed += 1
             self._wp_index += 1
             return self._out(goal=self._next_waypoint_or_home())
+        cfg = self.config
         if self.phase is PatrolPhase.RETURNING:
-            # Dock from wherever the return ended: the straight move fails by itself
-            # if that is too far off the line.
-            self.phase = PatrolPhase.DOCKING
-            return self._out(goal=self._new_goal(self.config.dock_pose, "dock", straight=True))
-        # DOCKING: done either way; a failed docking is left to the operator.
-        st.docked = ok
-        return self._finish(inp.now_s)
+            pose = inp.pose or self._last_pose
+            near = pose is not None and math.hypot(
+                pose[0] - cfg.undock_pose[0], pose[1] - cfg.undock_pose[1]) <= cfg.dock_approach_m
+            if ok or near:
+                self.phase = PatrolPhase.DOCKING
+                return self._out(goal=self._new_goal(cfg.dock_pose, "dock", straight=True))
+            return self._retry_dock(inp.now_s)
+        # DOCKING
+        if ok:
+            st.docked = True
+            return self._finish(inp.now_s)
+        return self._retry_dock(inp.now_s)

@@ -148,8 +148,17 @@ def test_low_battery_goes_home_and_estop_pauses() -> None:
     assert ex.step(PatrolInput(t + 22, nav=_done(resumed.goal.goal_id, True))).report is None
     dock = ex.step(PatrolInput(t + 30, nav=_done(home.goal.goal_id)))
     assert dock.phase is PatrolPhase.DOCKING and dock.goal is not None and dock.goal.straight
-    end = ex.step(PatrolInput(t + 40, nav=_done(dock.goal.goal_id, False)))
+    # A failed docking is tried again from the pre-dock pose, up to dock_attempts times.
+    goal = dock.goal
+    for k in range(5):
+        end = ex.step(PatrolInput(t + 40 + 10 * k, pose=(0.6, 0.0, 0.0),
+                                  nav=_done(goal.goal_id, False)))
+        if end.report is not None:
+            break
+        assert end.goal is not None
+        goal = end.goal
     assert end.report is not None and not end.report.docked
+    assert k == 4  # dock, pre-dock, dock, pre-dock, dock: three attempts in all
     assert end.report.low_battery and end.report.waypoints_missed == 3 and end.report.estops == 1
 
 
