@@ -142,6 +142,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from nodes.bench import planner as bench_planner
 
         return bench_planner.main(args.map, args.json, quick=args.quick)
+    if args.what == "stack":
+        from nodes.bench import stack as bench_stack
+
+        return bench_stack.main(args.json, quick=args.quick)
     if args.what in ("localiser", "mapper"):
         from nodes.bench import localiser as bench_localiser
 
@@ -251,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=cmd_map_info)
 
     bench = sub.add_parser("bench", help="performance figures (a table and JSON)")
-    bench.add_argument("what", choices=["fremen", "sim", "localiser", "mapper", "planner"])
+    bench.add_argument("what", choices=["fremen", "sim", "localiser", "mapper", "planner",
+                                        "stack"])
     bench.add_argument("--map", default=None, help="planner: a ROS map_server YAML to use")
     bench.add_argument("--json", default=None)
     bench.add_argument("--quick", action="store_true", help="smaller set-up, for smoke tests")

@@ -446,8 +446,9 @@ class World:
         shape_hw: tuple[int, int],
         outside: int = UNKNOWN,
     ) -> NDArray[np.int8]:
-        """The building as an architect draws it: walls and fixed furniture (cupboards
-        without their doors), doorways open, no chairs, nobody in it; free inside the
+        """The building as an architect draws it: walls and fixed furniture occupied,
+        every door leaf and cupboard front unknown (−1) in both its positions, since a plan
+        cannot say whether it is open, no chairs, nobody in it; free elsewhere inside the
         building, ``outside`` beyond. A seed map that knows nothing of what changes."""
         h, w = int(shape_hw[0]), int(shape_hw[1])
         cx = origin_xy[0] + (np.arange(w) + 0.5) * resolution_m
@@ -455,8 +456,13 @@ class World:
         bx0, by0, bx1, by1 = self.bounds_m
         inside = ((cy >= by0) & (cy <= by1))[:, None] & ((cx >= bx0) & (cx <= bx1))[None, :]
         background = np.where(inside, FREE, outside).astype(np.int8)
-        return rasterise_segments(self.static_segments, resolution_m, origin_xy, shape_hw,
+        leaves = np.concatenate([self._door_closed, self._door_open], axis=0)
+        leaves = leaves[~np.isnan(leaves[:, 0])]
+        doors = rasterise_segments(leaves, resolution_m, origin_xy, shape_hw) == OCCUPIED
+        plan = rasterise_segments(self.static_segments, resolution_m, origin_xy, shape_hw,
                                   background=background)
+        plan[doors & (plan != OCCUPIED)] = UNKNOWN
+        return plan
 
     def rasterise(
         self,

@@ -65,6 +65,13 @@ class SensorModelConfig:
             ``"product"`` is PR's Π p, taken in log space and raised to
             ``product_exponent`` to soften the independence assumption between beams.
         product_exponent: exponent on the beam product (1 = textbook).
+        beam_skip_distance_m, beam_skip_threshold, beam_skip_error_threshold: likelihood
+            field only, nav2's beam skipping: a beam whose endpoint lies farther than the
+            distance from every obstacle for all but ``beam_skip_threshold`` of the
+            particles is left out (it hit something the map does not have: a door shut
+            since the map was predicted, a person), unless more than
+            ``beam_skip_error_threshold`` of the beams would be (then the map, not the
+            world, is off, and every beam counts). A skip distance of 0 turns it off.
     """
 
     model: str = "likelihood_field"
@@ -77,6 +84,9 @@ class SensorModelConfig:
     max_beams: int = 60
     combine: Combine = "nav2"
     product_exponent: float = 1.0
+    beam_skip_distance_m: float = 0.0
+    beam_skip_threshold: float = 0.3
+    beam_skip_error_threshold: float = 0.9
 
     def __post_init__(self) -> None:
         if self.model not in _MODELS:
@@ -228,7 +238,15 @@ class LikelihoodFieldModel:
         ey += c * by
         ey += gy.astype(np.float32)[:, None]
         d2 = endpoint_d2(field_, ex, ey)
-        return combine_terms(self._lut(field_, scan.range_max_m)[d2], self.config)
+        terms = self._lut(field_, scan.range_max_m)[d2]
+        skip = self.config.beam_skip_distance_m
+        if skip > 0:
+            far2 = (skip / field_.geometry.resolution_m) ** 2
+            agree = np.mean(d2 <= far2, axis=0)  # per beam: the share of particles it fits
+            keep = agree >= self.config.beam_skip_threshold
+            if 0 < keep.sum() and (1.0 - keep.mean()) <= self.config.beam_skip_error_threshold:
+                terms = terms[:, keep]
+        return combine_terms(terms, self.config)
 
 
 class BeamModel:

@@ -63,8 +63,11 @@ RESOLUTION_M = 0.05
 #: mid-morning and afternoon first (the cupboards are open), then early morning and
 #: evening (they are shut).
 PATROL_HOURS = (10.0, 15.0, 7.0, 19.0, 12.0, 17.0, 8.0, 21.0)
-#: A Wednesday: a week from it has the weekend in its middle and ends on a weekday.
-START = "2016-03-09T06:00:00"
+#: A Wednesday, just before its first patrol (10:00): a week from it has the weekend in
+#: its middle and ends on a weekday. The first patrol meets the world roughly as the
+#: floor plan draws it; the early-morning one (doors and cupboards shut) comes a day
+#: later, when the model has seen the place change.
+START = "2016-03-09T09:30:00"
 WAYPOINTS = (
     (5.0, 9.75, 0.0),
     (7.5, 7.0, -math.pi / 2),  # office_a, through its door (shut: no_path)
@@ -379,6 +382,18 @@ def gate_calibration(cfg: DemoConfig, obs: StackObserver, world: Any, seed_yaml:
     return roc_figures(roc, GateConfig().max_score)
 
 
+def seed_floor_plan(out: Path) -> Path:
+    """The office's floor plan as a map_server map in ``out``: the grid's seed."""
+    world = load_world()
+    origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
+    path = out / "floor_plan.yaml"
+    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape),
+                        mapio.MapMeta(resolution_m=RESOLUTION_M,
+                                      origin=(origin[0], origin[1], 0.0), free_thresh=0.196),
+                        path)
+    return path
+
+
 def run_demo(cfg: DemoConfig) -> int:
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
@@ -390,11 +405,7 @@ def run_demo(cfg: DemoConfig) -> int:
     world = load_world()
     utc = world.utc_offset_s
     origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
-    seed_yaml = out / "floor_plan.yaml"
-    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape),
-                        mapio.MapMeta(resolution_m=RESOLUTION_M,
-                                      origin=(origin[0], origin[1], 0.0), free_thresh=0.196),
-                        seed_yaml)
+    seed_yaml = seed_floor_plan(out)
     endpoint = cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
     doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port())
     config = out / "demo-stack.yaml"

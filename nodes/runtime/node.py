@@ -536,6 +536,16 @@ def wait_for_service(session: zenoh.Session, ns: str, service: keys.Service,
         querier.undeclare()
 
 
+def wait_until_matched(entity: Any, timeout_s: float = 10.0) -> None:
+    """Block until a publisher or querier has a match (its matching status), or raise
+    TimeoutError."""
+    deadline = time.monotonic() + timeout_s
+    while not _is_matching(entity):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no match after {timeout_s} s")
+        time.sleep(0.01)
+
+
 def wait_for_nodes(session: zenoh.Session, ns: str, names: list[str], timeout_s: float = 20.0) -> None:
     """Block until every named node's liveliness token is present (no sleeps)."""
     wanted = {keys.liveliness_key(ns, n) for n in names}

@@ -113,3 +113,30 @@ def test_only_the_beam_model_uses_max_range_readings() -> None:
     assert LikelihoodFieldModel(SensorModelConfig()).log_likelihood(FIELD, particles, blind) is None
     scored = BeamModel(SensorModelConfig(model="beam")).log_likelihood(FIELD, particles, blind)
     assert scored is not None and np.all(np.isfinite(scored[0]))
+
+
+def test_beam_skipping_leaves_out_beams_that_fit_no_particle() -> None:
+    """A wall the map lacks 0.5 m in front of the laser: with beam skipping its beams
+    drop out, and the particles are scored on the rest alone."""
+    import numpy as np
+
+    from fremen.localisation.common import LaserScan, MapGeometry
+    from fremen.localisation.likelihood import build_likelihood_field
+    from fremen.localisation.sensor import SensorModelConfig, make_sensor_model
+
+    grid = np.zeros((80, 80), np.int8)
+    grid[0, :] = grid[-1, :] = grid[:, 0] = grid[:, -1] = 100
+    geo = MapGeometry(grid.shape, 0.05)
+    field = build_likelihood_field(grid, geo)
+    angles = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+    ranges = np.full(angles.size, 1.95)  # the robot at the centre of a 4 m box: ~walls
+    ranges[np.abs(angles) < 0.3] = 0.5  # ... and a shut door straight ahead
+    scan = LaserScan.from_ranges(ranges, angles[0], angles[1] - angles[0], 0.05, 10.0)
+    particles = np.array([[2.0, 2.0, 0.0], [2.05, 2.0, 0.0], [2.0, 2.05, 0.0]])
+    cfg = dict(sigma_hit_m=0.2, max_beams=72, combine="product", product_exponent=1.0)
+    plain = make_sensor_model(SensorModelConfig(**cfg)).log_likelihood(field, particles, scan)
+    skip = make_sensor_model(SensorModelConfig(**cfg, beam_skip_distance_m=0.3)
+                             ).log_likelihood(field, particles, scan)
+    assert plain is not None and skip is not None
+    # The unexplained beams weigh on every particle without skipping; skipped, less so.
+    assert np.all(skip[0] > plain[0])
