@@ -7,17 +7,20 @@ numbers (see ``tests/fremen/test_grid.py``).
 
 Storage layout, chosen so that memory grows with the cells that change:
 
-* Every cell keeps a few dense bytes: the map index of its first and last observation
-  (int32 each), its last state (uint8, 0..100, 255 = never observed), a slot into the
-  sparse table (int32, −1 = untracked) and its value in the first integrated map
-  (int8, for the "static" model). 14 bytes per cell.
-* A cell that has only ever been seen with one value and without gaps ("untracked") has
-  an all-zero spectrum and no transitions, so those dense bytes describe it completely.
-  Its sum Σ e^{−jω t} over its observation times is a difference of two global prefix
-  sums, which are kept once per integrated map, not per cell.
-* The first time an untracked cell changes value, or is seen again after a gap, it is
-  promoted to the sparse table, whose rows hold n, Σs, Σ s·e^{−jωt}, Σ e^{−jωt} and the
-  persistence sums. Its row is materialised from the prefix sums, so promotion is exact.
+* Every cell keeps nine dense bytes: the map index of its first and last observation
+  (int32 each) and its last state (uint8: 0..100, plus 128 once the cell is in the
+  sparse table, 127 = never observed). The first integrated map, which only the
+  "static" model reads, is kept deflated.
+* A cell that has only ever been seen with one value ("untracked") has an all-zero
+  spectrum and no transitions, so those dense bytes describe it completely, whatever
+  maps left it unknown. Its sum Σ e^{−jω t} over its observation times is a difference
+  of two global prefix sums, kept once per integrated map, minus the phasors of the maps
+  that left it unknown in between. Those maps are kept once per map too, as a compressed
+  set of the cells each left unknown (:class:`fremen.gaps.GapLog`), and read only when a
+  cell is promoted.
+* The first time an untracked cell changes value it is promoted to the sparse table,
+  whose rows hold n, Σs, Σ s·e^{−jωt}, Σ e^{−jωt} and the persistence sums. Its row is
+  materialised from the prefix sums and its gaps, so promotion is exact.
 
 Conventions. Grids follow ROS ``nav_msgs/OccupancyGrid``: shape (height, width), row 0
 at the origin, flat index = row · width + col; cell values −1 (unknown, not an
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -37,6 +41,7 @@ import numpy.typing as npt
 
 from fremen import storage
 from fremen.anomaly import AnomalyScore, AnomalyScoreConfig, score_patrol_map
+from fremen.gaps import GapLog, GapLogError
 
 HOUR_S = 3600.0
 DAY_S = 24 * HOUR_S
@@ -55,10 +60,15 @@ DEFAULT_PERIODS_S: tuple[float, ...] = tuple(WEEK_S / k for k in range(1, 29))
 #: reference ``CFrelement`` does.
 MAX_PERIOD_SPAN_RATIO = 1.5
 
-_NEVER = np.uint8(255)
-#: State byte (0..100, 255 = never observed) to probability.
+#: The per-cell state byte: the last value 0..100, plus _TRACKED for a cell in the
+#: sparse table; _NEVER for a cell never observed.
+_NEVER = np.uint8(127)
+_TRACKED = np.uint8(0x80)
+_VALUE = np.uint8(0x7F)
+#: State byte to probability (NaN for never observed; 255 is int8 −1 seen as a byte).
 _STATE_LUT = np.full(256, np.nan)
 _STATE_LUT[:101] = np.arange(101) / 100.0
+_STATE_LUT[128:229] = np.arange(101) / 100.0
 Model = Literal["fremen", "averaged", "static"]
 Origin = tuple[float, float, float]
 
@@ -104,6 +114,84 @@ def _as_state(grid: npt.ArrayLike, shape: tuple[int, int]) -> np.ndarray:
             f"map has {int(bad.sum())} cells outside -1..100 (first: index {i} = {int(flat[i])})"
         )
     return flat
+
+
+def _bad(source: str, what: str) -> storage.StorageError:
+    return storage.StorageError(f"{source}: inconsistent grid file ({what})")
+
+
+def _from_version_1(a: dict[str, np.ndarray], r: int, source: str) -> dict[str, np.ndarray]:
+    """Version-1 arrays in version-2 form: the sparse-table flag moves from ``slot``
+    into the state byte, and the first map is deflated."""
+    for name in ("slot", "state", "static"):
+        if a[name].dtype.kind not in "iu":
+            raise _bad(source, f"array {name} has dtype {a[name].dtype}")
+    slot, state = a["slot"].astype(np.int64), a["state"].astype(np.int64)
+    cells = a["cells"].astype(np.int64)
+    tracked = np.flatnonzero(slot >= 0)
+    if (
+        np.any(slot < -1) or np.any(slot >= r) or tracked.size != r
+        or np.any((cells < 0) | (cells >= slot.size))
+        or (r and not np.array_equal(cells[slot[tracked]], tracked))
+    ):
+        raise _bad(source, "sparse-table slots and cells disagree")
+    if np.any((state > 100) & (state != 255)) or np.any(state[tracked] == 255):
+        raise _bad(source, "per-cell state out of range")
+    static = a["static"].astype(np.int64)
+    if np.any((static < -1) | (static > 100)):
+        raise _bad(source, "first map out of range")
+    new_state = np.where(state == 255, int(_NEVER), state)
+    new_state[tracked] += int(_TRACKED)
+    out = dict(a)
+    out["state"] = new_state.astype(np.uint8)
+    out["static_z"] = np.frombuffer(zlib.compress(static.astype(np.int8).tobytes(), 6), np.uint8)
+    return out
+
+
+def _check_tables(a: dict[str, np.ndarray], n: int, m: int, source: str) -> bytes:
+    """Refuse a grid file whose tables contradict each other; the deflated first map.
+
+    The checksum catches damage; this catches a file that a buggy writer made
+    consistent-looking, which would otherwise index out of bounds or predict nonsense.
+    """
+    for name in ("first", "last", "state", "cells", "n", "sum_s", "lam_sum", "times",
+                 "static_z"):
+        if a[name].dtype.kind not in "iuf":
+            raise _bad(source, f"array {name} has dtype {a[name].dtype}")
+    for name in ("spec_s", "spec_1", "prefix"):
+        if a[name].dtype.kind not in "iufc":
+            raise _bad(source, f"array {name} has dtype {a[name].dtype}")
+    times = a["times"].astype(np.float64)
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise _bad(source, "map times are not finite and increasing")
+    first, last = a["first"].astype(np.int64), a["last"].astype(np.int64)
+    state = a["state"].astype(np.int64)
+    seen = first >= 0
+    if (
+        np.any(first < -1) or np.any(last >= m) or np.any(seen != (last >= 0))
+        or np.any(first > last) or np.any(seen == (state == int(_NEVER)))
+        or np.any(state[seen] & int(_VALUE) > 100) or np.any(state > 255)
+    ):
+        raise _bad(source, "per-cell first/last/state out of range")
+    cells = a["cells"].astype(np.int64)
+    if not np.array_equal(np.sort(cells), np.flatnonzero(state >= int(_TRACKED))):
+        raise _bad(source, "the sparse table's cells disagree with the per-cell states")
+    if cells.size and (np.any(a["n"] < 1) or not np.all(np.isfinite(a["n"]))):
+        raise _bad(source, "a tracked cell has no observations")
+    for name in ("sum_s", "lam_sum", "spec_s", "spec_1", "prefix"):
+        if not np.all(np.isfinite(a[name])):
+            raise _bad(source, f"array {name} holds non-finite values")
+    static = np.ascontiguousarray(a["static_z"], dtype=np.uint8).tobytes()
+    if m:
+        try:
+            first_map = np.frombuffer(zlib.decompress(static), dtype=np.int8)
+        except zlib.error as exc:
+            raise _bad(source, f"first map does not inflate ({exc})") from None
+        if first_map.size != n or np.any((first_map < -1) | (first_map > 100)):
+            raise _bad(source, "first map has the wrong size or values")
+    elif static:
+        raise _bad(source, "a first map in a grid without maps")
+    return static
 
 
 class FremenGrid:
@@ -154,14 +242,16 @@ class FremenGrid:
         self._first = np.full(n, -1, dtype=np.int32)
         self._last = np.full(n, -1, dtype=np.int32)
         self._state = np.full(n, _NEVER, dtype=np.uint8)
-        self._slot = np.full(n, -1, dtype=np.int32)
-        self._static = np.full(n, -1, dtype=np.int8)
+        # The first integrated map (int8 cells), deflated: only the "static" model reads it.
+        self._static_z = b""
         # Per integrated map: its time and the prefix sums P[m] = Σ_{i<m} e^{−jω t_i}.
         # Grown geometrically: months of patrols must not cost a copy per map.
         self._m = 0
         self._times_buf = np.empty(64, dtype=np.float64)
         self._prefix_buf = np.zeros((65, k), dtype=np.complex128)
-        # The sparse table of cells that ever changed (or had gaps). Rows [0, _rows) used.
+        # Per integrated map: the cells it left unknown among those seen before.
+        self._gaps = GapLog(n)
+        # The sparse table of cells that ever changed. Rows [0, _rows) used.
         self._rows = 0
         self._cells = np.empty(0, dtype=np.int64)
         self._n = np.empty(0, dtype=np.float64)
@@ -169,6 +259,9 @@ class FremenGrid:
         self._lam_sum = np.empty(0, dtype=np.float64)
         self._spec_s = np.empty((0, k), dtype=np.complex128)
         self._spec_1 = np.empty((0, k), dtype=np.complex128)
+        # Sorted tracked cells and their rows, for lookups of arbitrary cells; rebuilt
+        # after a promotion.
+        self._lookup: tuple[np.ndarray, np.ndarray] | None = None
         self._comp_cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ properties
@@ -204,7 +297,7 @@ class FremenGrid:
 
     @property
     def tracked_cells(self) -> int:
-        """Number of cells in the sparse table (ever changed, or seen after a gap)."""
+        """Number of cells in the sparse table (cells whose value ever changed)."""
         return self._rows
 
     def check_geometry(
@@ -245,7 +338,7 @@ class FremenGrid:
         if need <= cap:
             return
         # Modest over-allocation: the table is most of the model's memory.
-        new_cap = max(need, cap + cap // 4, 1024)
+        new_cap = max(need, cap + cap // 8, 1024)
         k = self._omega.size
 
         def grown(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -287,7 +380,7 @@ class FremenGrid:
         observed = flat >= 0
         v = flat.astype(np.uint8)  # garbage where unknown; always used under a mask
         if m == 0:
-            self._static[:] = flat.astype(np.int8)
+            self._static_z = zlib.compress(flat.astype(np.int8).tobytes(), 6)
 
         # Tracked cells first: they need the previous state and time.
         r = self._rows
@@ -298,18 +391,24 @@ class FremenGrid:
             rows = np.flatnonzero(seen)
             self._observe(rows, cells[rows], vc[rows], t, e)
 
-        # Previously seen, still untracked cells that change now or come back after a
-        # gap lose the "constant and contiguous" shortcut: promote them, exactly, with
-        # their sums up to the previous map, then add this observation.
         seen_before = self._first >= 0
-        promote = observed & seen_before & (self._slot < 0)
-        promote &= (self._state != v) | (self._last != m - 1)
+        # Seen cells this map leaves unknown: the gaps of the cells that stay untracked.
+        # The previous map observed exactly the cells whose last observation it was.
+        self._gaps.append(
+            seen_before & ~observed,
+            lambda: seen_before & (observed ^ (self._last == m - 1)),
+        )
+        # Previously seen, still untracked cells that change now lose the "constant"
+        # shortcut: promote them, exactly, with their sums up to the previous map, then
+        # add this observation.
+        promote = observed & (self._state <= 100)  # seen and untracked
+        promote &= self._state != v
         idx = np.flatnonzero(promote)
         if idx.size:
             self._observe(self._promote(idx), idx, v[idx], t, e)
 
         np.copyto(self._first, np.int32(m), where=observed & ~seen_before)
-        np.copyto(self._state, v, where=observed)
+        np.copyto(self._state, v | (self._state & _TRACKED), where=observed)
         np.copyto(self._last, np.int32(m), where=observed)
         obs_count = int(np.count_nonzero(observed))
         self._append_map(t, e)
@@ -323,7 +422,7 @@ class FremenGrid:
         Must run before the cells' last state and time are overwritten: eq. (1) needs them.
         """
         s = values.astype(np.float64) / 100.0
-        s_prev = self._state[cells].astype(np.float64) / 100.0
+        s_prev = (self._state[cells] & _VALUE).astype(np.float64) / 100.0
         dt = t - self._times[self._last[cells]]
         self._n[rows] += 1.0
         self._sum_s[rows] += s
@@ -338,22 +437,43 @@ class FremenGrid:
         Returns the new rows, in the order of ``cells``.
         """
         count = cells.size
-        self._grow(count)
-        rows = np.arange(self._rows, self._rows + count, dtype=np.int32)
         first = self._first[cells]
         last = self._last[cells]
-        n = (last - first + 1).astype(np.float64)
+        phasors = np.exp(-1j * np.outer(self._times, self._omega))
+        gaps, gap_e = self._gaps.gap_sums(cells, first, last, phasors)
+        self._grow(count)
+        rows = np.arange(self._rows, self._rows + count, dtype=np.int32)
+        n = (last - first + 1 - gaps).astype(np.float64)
         s0 = self._state[cells].astype(np.float64) / 100.0
-        ones = self._prefix[last + 1] - self._prefix[first]
+        ones = self._prefix[last + 1] - self._prefix[first] - gap_e
         self._cells[rows] = cells
         self._n[rows] = n
         self._sum_s[rows] = n * s0
         self._lam_sum[rows] = 0.0
         self._spec_1[rows] = ones
         self._spec_s[rows] = s0[:, None] * ones
-        self._slot[cells] = rows
+        self._state[cells] |= _TRACKED
+        self._lookup = None
         self._rows += count
         return rows
+
+    def _rows_of(self, idx: np.ndarray) -> np.ndarray:
+        """Sparse-table rows of flat cells, −1 for untracked ones."""
+        if self._lookup is None:
+            cells = self._cells[: self._rows]
+            order = np.argsort(cells, kind="stable").astype(np.int32)
+            self._lookup = (cells[order], order)
+        keys, order = self._lookup
+        if keys.size == 0:
+            return np.full(idx.size, -1, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(keys, idx), keys.size - 1)
+        return np.where(keys[pos] == idx, order[pos], -1).astype(np.int64)
+
+    def _static_map(self) -> np.ndarray:
+        """The first integrated map as flat int8 cells (all −1 before any map)."""
+        if not self._static_z:
+            return np.full(self.shape[0] * self.shape[1], -1, dtype=np.int8)
+        return np.frombuffer(zlib.decompress(self._static_z), dtype=np.int8)
 
     # ------------------------------------------------------------------ spectrum
     def spectrum(self, cells: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -368,9 +488,10 @@ class FremenGrid:
         idx = np.asarray(cells, dtype=np.int64).reshape(-1)
         mu = np.full(idx.size, np.nan)
         alpha = np.zeros((idx.size, self._omega.size), dtype=np.complex128)
-        seen = self._state[idx] != _NEVER
-        mu[seen] = self._state[idx[seen]] / 100.0
-        slot = self._slot[idx]
+        state = self._state[idx]
+        seen = state != _NEVER
+        mu[seen] = (state[seen] & _VALUE) / 100.0
+        slot = self._rows_of(idx)
         tr = slot >= 0
         if tr.any():
             rows = slot[tr]
@@ -415,7 +536,7 @@ class FremenGrid:
         """
         if model == "static":
             # int8 −1 reads as byte 255, which the table maps to NaN.
-            return _STATE_LUT[self._static.view(np.uint8)].reshape(self.shape)
+            return _STATE_LUT[self._static_map().view(np.uint8)].reshape(self.shape)
         if model not in ("fremen", "averaged"):
             raise ValueError(f"unknown model {model!r}: use fremen, averaged or static")
         m_order = self.order if order is None else int(order)
@@ -486,7 +607,7 @@ class FremenGrid:
             dt = np.maximum(t - self._times[self._last[cells]], 0.0)
             # eq. (2): trust the last observation the more, the rarer the cell changes.
             w_last = np.exp(-lam * dt)
-            s_last = self._state[cells] / 100.0
+            s_last = (self._state[cells] & _VALUE) / 100.0
             p = w_last * s_last + (1.0 - w_last) * p
         return p
 
@@ -513,7 +634,7 @@ class FremenGrid:
         idx = np.asarray(cells, dtype=np.int64).reshape(-1)
         t = np.asarray(times_s, dtype=np.float64).reshape(-1)
         if model == "static":
-            v = self._static[idx].astype(np.float64)
+            v = self._static_map()[idx].astype(np.float64)
             v[v < 0] = np.nan
             return np.repeat((v / 100.0)[:, None], t.size, axis=1)
         if model not in ("fremen", "averaged"):
@@ -521,7 +642,7 @@ class FremenGrid:
         m_order = (self.order if order is None else int(order)) if model == "fremen" else 0
         persist = (self.persistence if persistence is None else persistence) and model == "fremen"
         out = np.repeat(self._base(idx)[:, None], t.size, axis=1)
-        slot = self._slot[idx]
+        slot = self._rows_of(idx)
         sel = np.flatnonzero(slot >= 0)
         if sel.size:
             rows = slot[sel]
@@ -538,7 +659,7 @@ class FremenGrid:
                 c = self._cells[rows]
                 dt = np.maximum(t[None, :] - self._times[self._last[c]][:, None], 0.0)
                 w_last = np.exp(-lam[:, None] * dt)
-                p = w_last * (self._state[c] / 100.0)[:, None] + (1.0 - w_last) * p
+                p = w_last * ((self._state[c] & _VALUE) / 100.0)[:, None] + (1.0 - w_last) * p
             out[sel] = p
         return out
 
@@ -546,7 +667,7 @@ class FremenGrid:
         """λ of eq. (1) for the given flat cells, in state transitions per second."""
         idx = np.asarray(cells, dtype=np.int64).reshape(-1)
         lam = np.zeros(idx.size)
-        slot = self._slot[idx]
+        slot = self._rows_of(idx)
         tr = slot >= 0
         rows = slot[tr]
         n = self._n[rows]
@@ -572,13 +693,17 @@ class FremenGrid:
 
     # ------------------------------------------------------------------ persistence
     def model_bytes(self) -> int:
-        """Bytes held by the model's arrays (dense part, sparse table, per-map sums)."""
+        """Bytes held by the model: dense part, sparse table, per-map sums and gaps."""
         arrays: list[np.ndarray] = [
-            self._first, self._last, self._state, self._slot, self._static,
-            self._times_buf, self._prefix_buf, self._cells, self._n, self._sum_s,
-            self._lam_sum, self._spec_s, self._spec_1,
+            self._first, self._last, self._state, self._times_buf, self._prefix_buf,
+            self._cells, self._n, self._sum_s, self._lam_sum, self._spec_s, self._spec_1,
+            *(self._lookup or ()),
         ]
-        return int(sum(a.nbytes for a in arrays))
+        return int(sum(a.nbytes for a in arrays)) + len(self._static_z) + self._gaps.nbytes
+
+    def gap_bytes(self) -> int:
+        """Bytes of the per-map records of observation gaps (part of :meth:`model_bytes`)."""
+        return self._gaps.nbytes
 
     def info(self) -> GridInfo:
         return GridInfo(
@@ -596,7 +721,9 @@ class FremenGrid:
         )
 
     FORMAT_KIND = "fremen-grid"
-    FORMAT_VERSION = 1
+    #: Version 2 adds the gap records; version 1 files (whose untracked cells were
+    #: never seen across a gap) are still read.
+    FORMAT_VERSION = 2
 
     def to_bytes(self) -> bytes:
         r = self._rows
@@ -610,51 +737,77 @@ class FremenGrid:
         }
         arrays: dict[str, np.ndarray] = {
             "first": self._first, "last": self._last, "state": self._state,
-            "slot": self._slot, "static": self._static, "times": self._times,
+            "static_z": np.frombuffer(self._static_z, dtype=np.uint8), "times": self._times,
             "prefix": self._prefix, "cells": self._cells[:r], "n": self._n[:r],
             "sum_s": self._sum_s[:r], "lam_sum": self._lam_sum[:r],
             "spec_s": self._spec_s[:r], "spec_1": self._spec_1[:r],
+            **self._gaps.to_arrays(),
         }
         return storage.pack(self.FORMAT_KIND, self.FORMAT_VERSION, meta, arrays)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the grid atomically (temp file, fsync, rename) with a checksum."""
+        """Write the grid atomically (temp file, fsync, rename) with a checksum.
+
+        Raises:
+            storage.StorageError: the file cannot be written (read-only store, full
+                disk); the previously saved file is left as it was.
+        """
         storage.atomic_write_bytes(path, self.to_bytes())
 
     @classmethod
     def from_bytes(cls, data: bytes, source: str = "<bytes>") -> FremenGrid:
-        _, meta, a = storage.unpack(data, cls.FORMAT_KIND, (cls.FORMAT_VERSION,), source)
+        """Decode a grid file; anything damaged or inconsistent raises StorageError."""
+        version, meta, a = storage.unpack(data, cls.FORMAT_KIND, (1, cls.FORMAT_VERSION), source)
         try:
+            h, w = (int(v) for v in meta["shape"])
+            if "first" not in a or h * w != a["first"].size:
+                raise storage.StorageError(
+                    f"{source}: inconsistent grid file (shape {meta['shape']} does not match "
+                    "the per-cell arrays)"
+                )
             g = cls(
-                tuple(meta["shape"]),
+                (h, w),
                 meta["resolution_m"],
                 meta["origin"],
                 meta["periods_s"],
                 meta["order"],
                 meta.get("persistence", True),
             )
-            n = g.shape[0] * g.shape[1]
+            n = h * w
             k = len(g.periods_s)
+            m = int(a["times"].size)
             r = int(a["cells"].size)
             checks = {
-                "first": (n,), "last": (n,), "state": (n,), "slot": (n,), "static": (n,),
+                "first": (n,), "last": (n,), "state": (n,),
                 "cells": (r,), "n": (r,), "sum_s": (r,), "lam_sum": (r,),
-                "spec_s": (r, k), "spec_1": (r, k), "prefix": (a["times"].size + 1, k),
+                "spec_s": (r, k), "spec_1": (r, k), "prefix": (m + 1, k), "times": (m,),
             }
+            checks |= (
+                {"gap_offsets": (m + 1,), "gap_absolute": (m,)} if version >= 2
+                else {"slot": (n,), "static": (n,)}
+            )
             for name, shape in checks.items():
                 if a[name].shape != shape:
                     raise storage.StorageError(
                         f"{source}: array {name} has shape {a[name].shape}, expected {shape}"
                     )
-        except (KeyError, TypeError, ValueError) as exc:
+            if version == 1:
+                a = _from_version_1(a, r, source)
+            static = _check_tables(a, n, m, source)
+            if version >= 2:
+                gaps = GapLog.from_arrays(n, a["gap_blob"], a["gap_offsets"], a["gap_absolute"])
+            else:
+                gaps = GapLog.from_contiguous(n, m, a["last"], a["state"] <= 100)
+        except GapLogError as exc:
+            raise storage.StorageError(f"{source}: corrupt gap records ({exc})") from exc
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise storage.StorageError(f"{source}: inconsistent grid file ({exc})") from exc
         g._first = a["first"].astype(np.int32)
         g._last = a["last"].astype(np.int32)
         g._state = a["state"].astype(np.uint8)
-        g._slot = a["slot"].astype(np.int32)
-        g._static = a["static"].astype(np.int8)
+        g._static_z = static
         times = a["times"].astype(np.float64)
-        g._m = int(times.size)
+        g._m = m
         g._times_buf = np.empty(max(64, 2 * g._m), dtype=np.float64)
         g._times_buf[: g._m] = times
         g._prefix_buf = np.zeros((g._times_buf.size + 1, len(g.periods_s)), dtype=np.complex128)
@@ -666,6 +819,7 @@ class FremenGrid:
         g._lam_sum = a["lam_sum"].astype(np.float64)
         g._spec_s = a["spec_s"].astype(np.complex128)
         g._spec_1 = a["spec_1"].astype(np.complex128)
+        g._gaps = gaps
         return g
 
     @classmethod
