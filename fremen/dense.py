@@ -36,6 +36,12 @@ class DenseFremenStore:
         return int(sum(a.nbytes for a in (self.n, self.sum_s, self.spec_s, self.spec_1,
                                            self.lam_sum, self.last_s, self.last_t, self.first_t)))
 
+    @staticmethod
+    def nbytes_for(n_cells: int, n_periods: int) -> int:
+        """What :meth:`nbytes` would be, without allocating: six float64 and two
+        complex128 spectra per cell."""
+        return int(n_cells) * (6 * 8 + 2 * n_periods * 16)
+
     def integrate(self, grid: npt.ArrayLike, t_s: float) -> None:
         flat = np.asarray(grid).reshape(-1)
         obs = np.flatnonzero(flat >= 0)

@@ -164,6 +164,13 @@ class GapLog:
         self._blobs.append(absolute)
         self._absolute.append(True)
 
+    def copy(self) -> GapLog:
+        """An independent log (records are immutable bytes and are shared)."""
+        log = GapLog(self.n_cells)
+        log._blobs = list(self._blobs)
+        log._absolute = list(self._absolute)
+        return log
+
     def append_encoded(self, blob: bytes, absolute: bool) -> None:
         self._blobs.append(bytes(blob))
         self._absolute.append(bool(absolute))

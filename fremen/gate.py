@@ -117,21 +117,49 @@ class MapGate:
         folder = self._dir / "pending"
         if not folder.is_dir():
             return
+        last = self.grid.times_s[-1] if self.grid.maps_integrated else -math.inf
         for path in sorted(folder.glob("*.map")):
             try:
                 t, _ = self._read(path)
             except storage.StorageError:
                 # A corrupt hypothesis is moved aside rather than trusted or lost.
-                path.rename(path.with_suffix(".corrupt"))
+                self._move_aside(path, path.with_suffix(".corrupt"))
+                continue
+            if t <= last:
+                # Already in the model (a promotion whose archiving was interrupted), or
+                # too old to be continued: maps are integrated in time order.
+                self._move_aside(path, self._dir / "archive" / path.name)
                 continue
             self._pending.times_s.append(t)
             self._pending.paths.append(path)
 
+    @staticmethod
+    def _move_aside(src: Path, dest: Path) -> None:
+        # On a read-only store the file stays where it is; it is skipped all the same.
+        try:
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, dest)
+        except OSError:
+            pass
+
     def _read(self, path: Path) -> tuple[float, np.ndarray]:
+        """One kept map; a damaged or foreign file raises StorageError naming it."""
         _, meta, arrays = storage.unpack(
             storage.read_file(path), self.KIND, (self.VERSION,), str(path)
         )
-        return float(meta["t_s"]), arrays["data"]
+        t = meta.get("t_s")
+        data = arrays.get("data")
+        n = self.grid.shape[0] * self.grid.shape[1]
+        if not isinstance(t, int | float) or isinstance(t, bool) or not math.isfinite(t):
+            raise storage.StorageError(f"{path}: hypothesis map without a valid time")
+        if (
+            data is None or data.shape != (n,) or not np.issubdtype(data.dtype, np.integer)
+            or (data.size and (data.min() < -1 or data.max() > 100))
+        ):
+            raise storage.StorageError(
+                f"{path}: hypothesis map is not {n} cells of -1..100 for this grid"
+            )
+        return float(t), data.astype(np.int8)
 
     def _keep(self, flat: np.ndarray, t_s: float) -> None:
         if self._dir is None:
@@ -147,15 +175,24 @@ class MapGate:
     def _pending_maps(self) -> list[tuple[float, np.ndarray]]:
         if self._dir is None:
             return list(self._memory)
-        return [self._read(p) for p in self._pending.paths]
+        maps = []
+        for path in self._pending.paths:
+            try:
+                maps.append(self._read(path))
+            except storage.StorageError:
+                # Damaged or removed since it was kept: the hypothesis cannot be
+                # trusted, so it is dropped and the map is judged against the model.
+                if path.exists():
+                    self._move_aside(path, path.with_suffix(".corrupt"))
+                self._discard_pending()
+                return []
+        return maps
 
     def _discard_pending(self) -> None:
         if self._dir is not None:
-            archive = self._dir / "archive"
-            archive.mkdir(parents=True, exist_ok=True)
             for p in self._pending.paths:
                 if p.exists():
-                    os.replace(p, archive / p.name)
+                    self._move_aside(p, self._dir / "archive" / p.name)
         self._pending = _Pending()
         self._memory = []
 

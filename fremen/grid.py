@@ -7,8 +7,8 @@ numbers (see ``tests/fremen/test_grid.py``).
 
 Storage layout, chosen so that memory grows with the cells that change:
 
-* Every cell keeps nine dense bytes: the map index of its first and last observation
-  (int32 each) and its last state (uint8: 0..100, plus 128 once the cell is in the
+* Every cell keeps five dense bytes: the map index of its first and last observation
+  (int16 each, int32 from the 32767th map on) and its last state (uint8: 0..100, plus 128 once the cell is in the
   sparse table, 127 = never observed). The first integrated map, which only the
   "static" model reads, is kept deflated.
 * A cell that has only ever been seen with one value ("untracked") has an all-zero
@@ -29,6 +29,7 @@ observation) or 0..100 (s = value / 100). Times are Unix seconds.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import zlib
@@ -239,8 +240,8 @@ class FremenGrid:
         n = h * w
         k = periods.size
         # Dense per-cell state: a few bytes each.
-        self._first = np.full(n, -1, dtype=np.int32)
-        self._last = np.full(n, -1, dtype=np.int32)
+        self._first = np.full(n, -1, dtype=np.int16)
+        self._last = np.full(n, -1, dtype=np.int16)
         self._state = np.full(n, _NEVER, dtype=np.uint8)
         # The first integrated map (int8 cells), deflated: only the "static" model reads it.
         self._static_z = b""
@@ -337,8 +338,9 @@ class FremenGrid:
         cap = self._cells.size
         if need <= cap:
             return
-        # Modest over-allocation: the table is most of the model's memory.
-        new_cap = max(need, cap + cap // 8, 1024)
+        # Slim over-allocation: the table is most of the model's memory, and once the
+        # changing cells of a place are known it grows by a few rows a patrol.
+        new_cap = max(need, cap + cap // 32, 1024)
         k = self._omega.size
 
         def grown(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -374,6 +376,10 @@ class FremenGrid:
                 "maps must arrive in time order"
             )
         m = self._times.size
+        if m >= np.iinfo(self._first.dtype).max:
+            # Years of patrols: map indices outgrow int16, once.
+            self._first = self._first.astype(np.int32)
+            self._last = self._last.astype(np.int32)
         e = self._phasor(t)
         # Full-length boolean masks rather than index lists: a patrol map observes most
         # of the grid, and masked copies beat gathers and scatters over ~10^6 cells.
@@ -407,9 +413,9 @@ class FremenGrid:
         if idx.size:
             self._observe(self._promote(idx), idx, v[idx], t, e)
 
-        np.copyto(self._first, np.int32(m), where=observed & ~seen_before)
+        np.copyto(self._first, self._first.dtype.type(m), where=observed & ~seen_before)
         np.copyto(self._state, v | (self._state & _TRACKED), where=observed)
-        np.copyto(self._last, np.int32(m), where=observed)
+        np.copyto(self._last, self._last.dtype.type(m), where=observed)
         obs_count = int(np.count_nonzero(observed))
         self._append_map(t, e)
         self._comp_cache = {}
@@ -437,8 +443,8 @@ class FremenGrid:
         Returns the new rows, in the order of ``cells``.
         """
         count = cells.size
-        first = self._first[cells]
-        last = self._last[cells]
+        first = self._first[cells].astype(np.int64)
+        last = self._last[cells].astype(np.int64)
         phasors = np.exp(-1j * np.outer(self._times, self._omega))
         gaps, gap_e = self._gaps.gap_sums(cells, first, last, phasors)
         self._grow(count)
@@ -692,6 +698,17 @@ class FremenGrid:
         return score_patrol_map(flat.reshape(self.shape), pred, config)
 
     # ------------------------------------------------------------------ persistence
+    def copy(self) -> FremenGrid:
+        """An independent copy, e.g. to integrate into and keep only once saved."""
+        g = copy.copy(self)
+        for name in ("_first", "_last", "_state", "_times_buf", "_prefix_buf", "_cells", "_n",
+                     "_sum_s", "_lam_sum", "_spec_s", "_spec_1"):
+            setattr(g, name, getattr(self, name).copy())
+        g._gaps = self._gaps.copy()
+        g._lookup = None
+        g._comp_cache = {}
+        return g
+
     def model_bytes(self) -> int:
         """Bytes held by the model: dense part, sparse table, per-map sums and gaps."""
         arrays: list[np.ndarray] = [
@@ -802,8 +819,9 @@ class FremenGrid:
             raise storage.StorageError(f"{source}: corrupt gap records ({exc})") from exc
         except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise storage.StorageError(f"{source}: inconsistent grid file ({exc})") from exc
-        g._first = a["first"].astype(np.int32)
-        g._last = a["last"].astype(np.int32)
+        index = np.int16 if m < np.iinfo(np.int16).max else np.int32
+        g._first = a["first"].astype(index)
+        g._last = a["last"].astype(index)
         g._state = a["state"].astype(np.uint8)
         g._static_z = static
         times = a["times"].astype(np.float64)

@@ -26,16 +26,28 @@ class StorageError(Exception):
     """A file is missing, corrupt, of another kind, or of an unsupported version."""
 
 
+class StorageWriteError(StorageError, OSError):
+    """A file could not be written (read-only store, full disk, ...); the file that was
+    there before, if any, is unchanged. Also an OSError, for callers that catch those."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically: temp file, fsync, rename, fsync dir.
 
     The temporary file lives in the destination folder because ``os.replace`` is only
     atomic within one file system.
+
+    Raises:
+        StorageWriteError: naming the file and the reason; the old file is intact.
     """
     dest = Path(path)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+    tmp: str | None = None
     try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -43,12 +55,17 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         # mkstemp makes the file private (0600); saved maps are meant to be shared.
         os.chmod(tmp, 0o644)
         os.replace(tmp, dest)
-    except BaseException:
+    except BaseException as exc:
         # Leave no stray temp files behind, whatever went wrong.
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        if isinstance(exc, OSError):
+            raise StorageWriteError(
+                exc.errno, f"{dest}: cannot write ({exc.strerror or exc})"
+            ) from exc
         raise
     _fsync_dir(dest.parent)
 

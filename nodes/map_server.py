@@ -6,8 +6,10 @@ starts (``{ns}/patrol/state`` leaves IDLE with a new patrol id) the prediction f
 patrol's start, which the localiser and the planner then use for the whole patrol
 (§III-B); optionally also every ``publish_period_s``. Every integration, accepted or not,
 is published on ``{ns}/map/events``. The grid is persisted atomically after each
-accepted map. ``{ns}/patrol_map`` samples are integrated too, so a mapper may either
-publish or query.
+accepted map, and a map counts as accepted only once it is on disk: if the save fails
+(read-only store, full disk) the map is refused with that reason and the model in
+memory is the one on disk. ``{ns}/patrol_map`` samples are integrated too, so a mapper
+may either publish or query.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fremen import mapio
+from fremen import mapio, storage
 from fremen.gate import GateConfig, IntegrationResult, MapGate
 from fremen.grid import DEFAULT_PERIODS_S, FremenGrid, GridMismatchError, ObservationError
 from fremen.query import Model, parse_predict
@@ -103,8 +105,8 @@ class MapServer(Node):
         self.grid, note = open_grid(cfg, self.now(), stack.utc_offset_s)
         self.log.info("%s (%d maps, %d tracked cells)", note, self.grid.maps_integrated,
                       self.grid.tracked_cells)
-        hyp = cfg.hypothesis_dir or f"{cfg.grid_path}.hypotheses"
-        self.gate = MapGate(self.grid, cfg.gate, hypothesis_dir=hyp)
+        self._hypothesis_dir = cfg.hypothesis_dir or f"{cfg.grid_path}.hypotheses"
+        self.gate = MapGate(self.grid, cfg.gate, hypothesis_dir=self._hypothesis_dir)
         self._lock = threading.Lock()
         self.map_pub = self.publisher(keys.MAP, latched=True)
         self.events_pub = self.publisher(keys.MAP_EVENTS)
@@ -179,13 +181,30 @@ class MapServer(Node):
             return IntegrationResult(False, math.nan,
                                      f"map is in frame {msg.header.frame_id!r}, expected 'map'")
         with self._lock:
+            # The gate integrates into the live grid; the copy is what stays if the
+            # result cannot be saved, so that memory never runs ahead of the disk.
+            before = self.grid.copy()
             try:
                 result = self.gate.submit(cells, t, res, origin)
+                if result.accepted:
+                    self.grid.save(self.cfg.grid_path)
             except (GridMismatchError, ObservationError) as exc:
+                # Raised before anything changed, except midway through a promotion.
+                if self.grid.maps_integrated != before.maps_integrated:
+                    self._roll_back(before)
                 return IntegrationResult(False, math.nan, f"refused: {exc}")
-            if result.accepted:
-                self.grid.save(self.cfg.grid_path)
+            except (storage.StorageError, OSError) as exc:
+                self._roll_back(before)
+                self.log.error("patrol map at %.0f not stored: %s", t, exc)
+                return IntegrationResult(
+                    False, math.nan, f"refused, not stored: {exc}; the model is unchanged"
+                )
         return result
+
+    def _roll_back(self, grid: FremenGrid) -> None:
+        """Back to the grid before a submission, and the hypotheses as they are on disk."""
+        self.grid = grid
+        self.gate = MapGate(grid, self.cfg.gate, hypothesis_dir=self._hypothesis_dir)
 
     def result_msg(self, r: IntegrationResult, map_stamp: Any) -> Any:
         cls = messages.msg_class(messages.own_type("IntegrationResult"))

@@ -74,6 +74,17 @@ needs_maps = needs_data("maps/tb3_sandbox.yaml", "maps/depot.yaml")
 needs_door = needs_data("greg_door/training_data.txt")
 
 
+def _drop_file_override() -> None:
+    # Drop CAP_DAC_OVERRIDE (1) and CAP_DAC_READ_SEARCH (2) from the bounding set before
+    # exec, so that root's child loses them; harmless (EPERM) for other users.
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_capbset_drop = 24
+    for cap in (1, 2):
+        libc.prctl(pr_capbset_drop, cap, 0, 0, 0)
+
+
 def write_stack(path: Path, endpoint: str, nodes: dict, ns: str = "t") -> Path:
     doc = {"namespace": ns, "zenoh": {"router_listen": [endpoint]}, "nodes": nodes}
     path.write_text(yaml.safe_dump(doc))
@@ -81,11 +92,17 @@ def write_stack(path: Path, endpoint: str, nodes: dict, ns: str = "t") -> Path:
 
 
 @contextlib.contextmanager
-def launched(config: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """``fremen-nav up CONFIG`` as a real process; stopped with SIGINT like Ctrl-C."""
+def launched(config: Path, *, unprivileged_files: bool = False,
+             ) -> Iterator[subprocess.Popen[bytes]]:
+    """``fremen-nav up CONFIG`` as a real process; stopped with SIGINT like Ctrl-C.
+
+    With ``unprivileged_files`` the process honours file permission bits even when the
+    tests run as root (as in a container), so that a read-only directory is read-only.
+    """
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)], cwd=REPO,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            preexec_fn=_drop_file_override if unprivileged_files else None)
     try:
         yield proc
     finally:

@@ -3,6 +3,11 @@
 Not timed tests: the figures are medians over repeated runs, and the comparison with
 a naive dense store is a ratio measured in the same run, so a noisy shared machine
 shifts both sides alike.
+
+Three cases: idealised patrol maps (every cell inside the building seen every time);
+patrol maps with the live mapper's coverage (rooms unknown behind shut doors in a
+random subset of patrols, 1–5 % of the cells missed at random, furniture moved now and
+then) over 1000 maps; and one building of 48M cells (600 m × 400 m at 5 cm).
 """
 
 from __future__ import annotations
@@ -23,7 +28,13 @@ import zenoh
 
 from fremen.dense import DenseFremenStore
 from fremen.grid import FremenGrid
-from fremen.synthetic import make_world, patrol_times, patrols
+from fremen.synthetic import (
+    LiveCoverage,
+    Rearrangement,
+    make_world,
+    patrol_times,
+    patrols,
+)
 from nodes.harness import Figure, report
 from nodes.runtime import keys
 from nodes.runtime.launcher import stack_process
@@ -142,9 +153,111 @@ def bench_fremen(quick: bool = False) -> list[Figure]:
     ]
 
 
+def bench_live_coverage(quick: bool = False) -> list[Figure]:
+    """Patrol maps as incomplete as the live mapper's, over many patrols."""
+    shape = (200, 200) if quick else (1000, 1000)
+    n_maps = 80 if quick else 1000
+    rng = np.random.default_rng(2012)
+    world = make_world(shape, 0.02, rng)
+    times = patrol_times(n_maps, rng)
+    maps = patrols(world, times, rng, coverage=LiveCoverage(),
+                   rearrange=Rearrangement(every_maps=50, side_cells=8))
+    rss0 = _rss()
+    grid = FremenGrid(shape, 0.05)
+    t_int, t_new, t_pred, unknown = [], [], [], []
+    inside = np.count_nonzero(world.base >= 0)
+    for i, (m, t) in enumerate(maps):
+        unknown.append(1.0 - np.count_nonzero(m >= 0) / inside)
+        rows = grid.tracked_cells
+        a = time.perf_counter()
+        grid.integrate(m, t)
+        dt = time.perf_counter() - a
+        t_int.append(dt)
+        # After the first week every changing cell of the world is tracked: a later
+        # promotion is furniture that moved, the expensive case of a long history.
+        if times[i] - times[0] > 8 * 86400.0 and grid.tracked_cells > rows:
+            t_new.append(dt)
+        if i % 10 == 9:
+            a = time.perf_counter()
+            grid.predict(t + 600.0)
+            t_pred.append(time.perf_counter() - a)
+    rss = _rss() - rss0
+    model = grid.model_bytes()
+    dense = DenseFremenStore.nbytes_for(shape[0] * shape[1], len(grid.periods_s))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "live.fremen"
+        a = time.perf_counter()
+        grid.save(path)
+        t_save = time.perf_counter() - a
+        disk = path.stat().st_size
+        a = time.perf_counter()
+        FremenGrid.load(path)
+        t_load = time.perf_counter() - a
+    p = "live coverage: "
+    return [
+        Figure(p + "grid", shape[0] * shape[1], "cells", "-"),
+        Figure(p + "patrol maps", n_maps, "maps", "-"),
+        Figure(p + "unknown cells inside, median", 100 * statistics.median(unknown), "%", "-"),
+        Figure(p + "unknown cells inside, max", 100 * max(unknown), "%", "-"),
+        Figure(p + "changing cells tracked", grid.tracked_cells, "cells", "-"),
+        Figure(p + "integrate, median", _ms(t_int), "ms", "<= 40"),
+        Figure(p + "integrate with first-time changes, median",
+               _ms(t_new) if t_new else float("nan"), "ms", "-"),
+        Figure(p + "integrate with first-time changes, max",
+               1e3 * max(t_new) if t_new else float("nan"), "ms", "-"),
+        Figure(p + "predict, median", _ms(t_pred), "ms", "<= 30"),
+        Figure(p + "model arrays", model / 2**20, "MiB", "-"),
+        Figure(p + "of which gap records", grid.gap_bytes() / 2**20, "MiB", "-"),
+        Figure(p + "gap records per map", grid.gap_bytes() / n_maps / 2**10, "KiB", "-"),
+        Figure(p + "resident memory growth", rss / 2**20, "MiB", "-"),
+        Figure(p + "dense store: model arrays", dense / 2**20, "MiB", "-"),
+        Figure(p + "memory, sparse / dense (arrays)", model / dense, "ratio", "<= 0.05"),
+        Figure(p + "memory, sparse / dense (resident)", max(rss, 1) / dense, "ratio", "<= 0.05"),
+        Figure(p + "bytes on disk", disk / 2**20, "MiB", "-"),
+        Figure(p + "save", 1e3 * t_save, "ms", "-"),
+        Figure(p + "load", 1e3 * t_load, "ms", "-"),
+    ]
+
+
+def bench_building(quick: bool = False) -> list[Figure]:
+    """One 600 m × 400 m building at 5 cm: 12000 × 8000 cells."""
+    shape = (800, 1200) if quick else (8000, 12000)
+    n_maps = 3 if quick else 6
+    rng = np.random.default_rng(48)
+    world = make_world(shape, 0.02, rng)
+    times = patrol_times(n_maps, rng)
+    rss0 = _rss()
+    grid = FremenGrid(shape, 0.05)
+    t_int, t_pred = [], []
+    for m, t in patrols(world, times, rng, coverage=LiveCoverage()):
+        a = time.perf_counter()
+        grid.integrate(m, t)
+        t_int.append(time.perf_counter() - a)
+        del m
+        a = time.perf_counter()
+        grid.predict(t + 600.0)
+        t_pred.append(time.perf_counter() - a)
+    rss = _rss() - rss0
+    cells = shape[0] * shape[1]
+    dense = DenseFremenStore.nbytes_for(cells, len(grid.periods_s))
+    p = "building: "
+    return [
+        Figure(p + "grid", cells, "cells", "-"),
+        Figure(p + "patrol maps", n_maps, "maps", "-"),
+        Figure(p + "changing cells tracked", grid.tracked_cells, "cells", "-"),
+        Figure(p + "integrate, median", _ms(t_int), "ms", "<= 2000"),
+        Figure(p + "integrate, max", 1e3 * max(t_int), "ms", "-"),
+        Figure(p + "predict, median", _ms(t_pred), "ms", "<= 2000"),
+        Figure(p + "model arrays", grid.model_bytes() / 2**20, "MiB", "-"),
+        Figure(p + "resident memory growth", rss / 2**20, "MiB", "-"),
+        Figure(p + "dense store would hold", dense / 2**20, "MiB", "-"),
+        Figure(p + "memory, sparse / dense (arrays)", grid.model_bytes() / dense, "ratio", "-"),
+    ]
+
+
 def main(what: str, json_path: str | None, quick: bool = False) -> int:
     if what == "fremen":
-        figures = bench_fremen(quick=quick)
+        figures = bench_fremen(quick=quick) + bench_live_coverage(quick) + bench_building(quick)
     else:
         raise ValueError(f"unknown benchmark {what!r}")
     return report(f"fremen-nav bench {what}{' (quick)' if quick else ''}", what, figures,

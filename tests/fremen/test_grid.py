@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fremen import storage
+from fremen.dense import DenseFremenStore
 from fremen.grid import (
     DAY_S,
     WEEK_S,
@@ -17,6 +18,7 @@ from fremen.grid import (
     GridMismatchError,
     ObservationError,
 )
+from fremen.synthetic import LiveCoverage, Rearrangement, make_world, patrol_times, patrols
 
 T0 = 1_700_000_000.0
 PERIODS = (WEEK_S, DAY_S, DAY_S / 2, DAY_S / 3)
@@ -27,14 +29,23 @@ def map_sequences(draw, max_cells=12, max_maps=25):
     h = draw(st.integers(1, 3))
     w = draw(st.integers(1, max_cells // h))
     m = draw(st.integers(1, max_maps))
-    # Cells take few values so that "never changed" and "changed" both occur.
+    # Cells take few values so that "never changed" and "changed" both occur; some
+    # cells keep one value and are only sometimes seen.
     values = st.sampled_from([-1, -1, 0, 0, 0, 100, 100, 37])
-    maps = draw(
+    maps = np.array(draw(
         st.lists(st.lists(values, min_size=h * w, max_size=h * w), min_size=m, max_size=m)
-    )
+    ), dtype=np.int8).reshape(m, h, w)
+    steady = np.array(draw(st.lists(st.booleans(), min_size=h * w, max_size=h * w))).reshape(h, w)
+    maps = np.where(steady & (maps >= 0), maps[0].clip(0), maps).astype(np.int8)
+    # Whole rooms behind a shut door: a rectangle unknown in a subset of the maps.
+    for _ in range(draw(st.integers(0, 2))):
+        r0, c0 = draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1))
+        r1, c1 = draw(st.integers(r0 + 1, h)), draw(st.integers(c0 + 1, w))
+        shut = draw(st.lists(st.booleans(), min_size=m, max_size=m))
+        maps[np.array(shut), r0:r1, c0:c1] = -1
     gaps = draw(st.lists(st.floats(60.0, 3 * DAY_S), min_size=m, max_size=m))
     times = T0 + np.cumsum(gaps)
-    return (h, w), np.array(maps, dtype=np.int8), times
+    return (h, w), maps.reshape(m, h * w), times
 
 
 def batch_model(maps: np.ndarray, times: np.ndarray, periods=PERIODS):
@@ -79,6 +90,38 @@ def test_incremental_equals_batch(seq):
     mu2, alpha2 = g2.spectrum(np.arange(maps.shape[1]))
     np.testing.assert_array_equal(alpha2, alpha)
     np.testing.assert_array_equal(mu2, mu)
+
+
+@settings(max_examples=100, deadline=None)
+@given(map_sequences(), st.integers(1, 24))
+def test_incremental_equals_batch_across_a_save(seq, cut):
+    """A grid saved mid-way and loaded again continues exactly like the original."""
+    shape, maps, times = seq
+    cut = min(cut, maps.shape[0])
+    g = FremenGrid(shape, 0.05, periods_s=PERIODS)
+    for m, t in zip(maps[:cut], times[:cut], strict=True):
+        g.integrate(m, t)
+    g = FremenGrid.from_bytes(g.to_bytes())
+    for m, t in zip(maps[cut:], times[cut:], strict=True):
+        g.integrate(m, t)
+    cells = np.arange(maps.shape[1])
+    mu, alpha = g.spectrum(cells)
+    for c, (n, mu_b, alpha_b, _) in enumerate(batch_model(maps, times)):
+        if n:
+            assert mu[c] == pytest.approx(mu_b, abs=1e-9)
+            np.testing.assert_allclose(alpha[c], alpha_b, atol=1e-5)
+
+
+@settings(max_examples=100, deadline=None)
+@given(map_sequences())
+def test_only_cells_that_change_value_are_tracked(seq):
+    """Gaps, however many, never cost a cell its small record."""
+    shape, maps, times = seq
+    g = FremenGrid(shape, 0.05, periods_s=PERIODS)
+    for m, t in zip(maps, times, strict=True):
+        g.integrate(m, t)
+    changing = sum(len(set(col[col >= 0].tolist())) > 1 for col in maps.T)
+    assert g.tracked_cells == changing
 
 
 @settings(max_examples=100, deadline=None)
@@ -179,6 +222,103 @@ def test_memory_grows_with_changing_cells_only():
         still.integrate(base, T0 + 3600 * i)
     assert still.tracked_cells == 0
     assert still.model_bytes() / base.size < 16
+
+
+def test_closed_rooms_and_scattered_misses_cost_little():
+    """Patrol maps with the live mapper's coverage: rooms behind shut doors in some
+    patrols and 1-5 % scattered misses leave the never-changing cells untracked."""
+    rng = np.random.default_rng(4)
+    world = make_world((120, 150), 0.02, rng, room_cells=30)
+    times = patrol_times(60, rng)
+    g = FremenGrid(world.base.shape, 0.05)
+    full = FremenGrid(world.base.shape, 0.05)
+    unknown_inside = []
+    for (m, t), (m_full, _) in zip(patrols(world, times, rng, coverage=LiveCoverage()),
+                                   patrols(world, times, rng), strict=True):
+        g.integrate(m, t)
+        full.integrate(m_full, t)
+        unknown_inside.append(np.mean(m[world.base >= 0] < 0))
+    assert max(unknown_inside) > 0.1  # some rooms were shut
+    assert g.tracked_cells <= full.tracked_cells == world.cells.size
+    # The misses cost their gap records and nothing else...
+    assert g.model_bytes() - g.gap_bytes() <= full.model_bytes()
+    # ... which take about a byte per missed cell, less in shut rooms.
+    missed = sum(unknown_inside) * np.count_nonzero(world.base >= 0)
+    assert g.gap_bytes() < 0.5 * missed
+
+
+def test_live_coverage_memory_is_a_twentieth_of_the_dense_store_after_1000_maps():
+    """The figure of ``fremen-nav bench fremen`` (live coverage, 1000 × 1000 cells),
+    on a quarter of the area with the same proportions: 2 % changing cells, rooms shut in
+    random patrols, 1-5 % scattered misses, and as many moved squares per cell."""
+    rng = np.random.default_rng(2012)
+    world = make_world((500, 500), 0.02, rng)
+    times = patrol_times(1000, rng)
+    g = FremenGrid(world.base.shape, 0.05)
+    for m, t in patrols(world, times, rng, coverage=LiveCoverage(),
+                        rearrange=Rearrangement(every_maps=200, side_cells=8)):
+        g.integrate(m, t)
+    dense = DenseFremenStore.nbytes_for(world.base.size, len(g.periods_s))
+    assert g.model_bytes() <= dense / 20
+
+
+def test_map_indices_outgrow_int16_without_losing_anything():
+    g = FremenGrid((1, 2), 0.05, periods_s=PERIODS)
+    n = 32770
+    values = np.where(np.arange(n) % 3 == 0, 100, 0).astype(np.int8)
+    times = T0 + 600.0 * np.arange(n)
+    for v, t in zip(values, times, strict=True):
+        g.integrate(np.array([v, 0], np.int8), t)
+    assert g.maps_integrated == n
+    mu, alpha = g.spectrum([0, 1])
+    (_, mu_b, alpha_b, _), (n1, *_) = batch_model(
+        np.stack([values, np.zeros(n, np.int8)], axis=1), times)
+    assert mu[0] == pytest.approx(mu_b, abs=1e-9) and n1 == n and g.tracked_cells == 1
+    np.testing.assert_allclose(alpha[0], alpha_b, atol=1e-6)
+    h = FremenGrid.from_bytes(g.to_bytes())
+    np.testing.assert_array_equal(h.predict(times[-1] + 60), g.predict(times[-1] + 60))
+
+
+def test_a_version_1_file_is_read_and_continues_exactly():
+    """Version 1 had no gap records: its untracked cells were observed contiguously."""
+    rng = np.random.default_rng(7)
+    shape, n_maps = (4, 6), 12
+    maps = rng.choice([0, 100], size=(n_maps, 24)).astype(np.int8)
+    steady = np.arange(24) % 2 == 0
+    maps[:, steady] = maps[0, steady]
+    # Steady cells seen in one stretch each, some of them no longer seen at the end.
+    for c in np.flatnonzero(steady):
+        a, b = sorted(rng.integers(0, n_maps + 1, size=2))
+        maps[:a, c] = -1
+        maps[b:, c] = -1
+    times = T0 + 3600.0 * np.arange(n_maps)
+    g = FremenGrid(shape, 0.05, periods_s=PERIODS)
+    for m, t in zip(maps, times, strict=True):
+        g.integrate(m, t)
+    _, meta, arrays = storage.unpack(g.to_bytes(), "fremen-grid", (2,))
+    state = arrays["state"].astype(np.int64)
+    v1 = {k: v for k, v in arrays.items() if not k.startswith("gap_") and k != "static_z"}
+    v1["state"] = np.where(state == 127, 255, state & 0x7F).astype(np.uint8)
+    slot = np.full(24, -1, np.int32)
+    slot[arrays["cells"]] = np.arange(arrays["cells"].size)
+    v1["slot"] = slot
+    v1["static"] = maps[0]
+    old = FremenGrid.from_bytes(storage.pack("fremen-grid", 1, meta, v1))
+    more = rng.choice([-1, 0, 100], size=(8, 24)).astype(np.int8)
+    more[:, steady] = np.where(more[:, steady] < 0, -1, maps[0, steady])
+    later = times[-1] + 3600.0 * np.arange(1, 9)
+    for m, t in zip(more, later, strict=True):
+        g.integrate(m, t)
+        old.integrate(m, t)
+    np.testing.assert_array_equal(old.predict(later[-1] + 60), g.predict(later[-1] + 60))
+    np.testing.assert_array_equal(old.predict(0.0, model="static"), g.predict(0.0, model="static"))
+    assert old.tracked_cells == g.tracked_cells
+    mu, alpha = old.spectrum(np.arange(24))
+    all_maps, all_times = np.vstack([maps, more]), np.concatenate([times, later])
+    for c, (n, mu_b, alpha_b, _) in enumerate(batch_model(all_maps, all_times)):
+        if n:
+            assert mu[c] == pytest.approx(mu_b, abs=1e-9)
+            np.testing.assert_allclose(alpha[c], alpha_b, atol=1e-5)
 
 
 def test_bad_maps_are_refused_with_clear_errors():

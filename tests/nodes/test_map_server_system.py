@@ -224,3 +224,50 @@ def test_every_integration_is_an_event_and_a_patrol_start_gets_its_map(server):
         assert got.wait_for(
             lambda: any(messages.stamp_to_s(m.header.stamp) == start for m in maps), timeout=10)
     assert sum(messages.stamp_to_s(m.header.stamp) == start for m in maps) == 1
+
+
+def test_a_read_only_store_refuses_integrations_and_keeps_the_model(tmp_path, endpoint):
+    """A map counts as accepted only once it is saved; the saved model never changes."""
+    store = tmp_path / "store"
+    store.mkdir()
+    grid = FremenGrid(SHAPE, 0.05, ORIGIN)
+    grid.integrate(office(T0), T0)
+    grid.save(store / "grid.fremen")
+    saved = (store / "grid.fremen").read_bytes()
+    cfg = write_stack(tmp_path / "stack.yaml", endpoint, {
+        "map_server": {
+            "grid_path": str(store / "grid.fremen"),
+            "publish_period_s": 0.0,
+            "gate": {"min_observed_cells": 10},
+        }
+    })
+    store.chmod(0o555)
+    try:
+        with launched(cfg, unprivileged_files=True):
+            session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
+            try:
+                wait_for_nodes(session, "t", ["map_server"], timeout_s=60)
+                t1 = T0 + 3 * 3600.0
+                r = call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(t1), t1))
+                assert not r.accepted
+                assert "grid.fremen: cannot write" in r.reason and "unchanged" in r.reason
+                assert r.maps_integrated == 1
+                # An anomalous map cannot be kept as a hypothesis either.
+                t2 = t1 + 60
+                r = call(session, "t", keys.MAP_INTEGRATE,
+                         request=grid_msg(office(t2, shift=4), t2))
+                assert not r.accepted and "cannot write" in r.reason
+                # The model served is the saved one: predictions still work.
+                p = messages.grid_of(call(session, "t", keys.MAP_PREDICT, {"t": f"{t2:.0f}"}))
+                assert p[0].shape == SHAPE
+                assert (store / "grid.fremen").read_bytes() == saved
+                # Once the store is writable again, the same map goes in.
+                store.chmod(0o755)
+                r = call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(t1), t1))
+                assert r.accepted, r.reason
+                assert r.maps_integrated == 2
+            finally:
+                session.close()
+    finally:
+        store.chmod(0o755)
+    assert FremenGrid.load(store / "grid.fremen").maps_integrated == 2
