@@ -71,6 +71,11 @@ def _pack_uints(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return small, overflow
 
 
+def _boundaries(mask: np.ndarray) -> int:
+    """Twice the number of runs of True in a bool mask, near enough."""
+    return int(np.count_nonzero(mask[1:] != mask[:-1])) + int(mask[0]) + int(mask[-1])
+
+
 def encode_cells(idx: np.ndarray) -> bytes:
     """Deflated runs and singles of strictly increasing flat indices (int64)."""
     idx = np.asarray(idx, dtype=np.int64)
@@ -91,7 +96,8 @@ def encode_cells(idx: np.ndarray) -> bytes:
     d_start = starts - np.concatenate(([0], ends[:-1]))
     small, overflow = _pack_uints(np.concatenate((d_single, d_start, lengths - RUN_MIN)))
     header = np.array([singles.size, starts.size, overflow.size], dtype=_HEADER)
-    return zlib.compress(header.tobytes() + small.tobytes() + overflow.tobytes(), 6)
+    # Level 1: scattered misses are near their entropy already, and twice as fast.
+    return zlib.compress(header.tobytes() + small.tobytes() + overflow.tobytes(), 1)
 
 
 def decode_cells(blob: bytes) -> CellSet:
@@ -153,15 +159,16 @@ class GapLog:
             changed: returns bool (n_cells,), G_j △ G_{j−1}; called only when that
                 could encode smaller.
         """
-        absolute = encode_cells(np.flatnonzero(unknown))
-        # The first record is always absolute: delta records are read from one.
-        if absolute and self._blobs:
-            delta = encode_cells(np.flatnonzero(changed()))
-            if len(delta) < len(absolute):
-                self._blobs.append(delta)
+        # The first record is always absolute: delta records are read from one. Which
+        # of the two encodes smaller is judged by their number of runs (singles are
+        # runs of one), which costs two passes instead of two encodings.
+        if self._blobs and unknown.any():
+            delta = changed()
+            if _boundaries(delta) < _boundaries(unknown):
+                self._blobs.append(encode_cells(np.flatnonzero(delta)))
                 self._absolute.append(False)
                 return
-        self._blobs.append(absolute)
+        self._blobs.append(encode_cells(np.flatnonzero(unknown)))
         self._absolute.append(True)
 
     def copy(self) -> GapLog:

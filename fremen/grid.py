@@ -386,7 +386,7 @@ class FremenGrid:
         observed = flat >= 0
         v = flat.astype(np.uint8)  # garbage where unknown; always used under a mask
         if m == 0:
-            self._static_z = zlib.compress(flat.astype(np.int8).tobytes(), 6)
+            self._static_z = zlib.compress(flat.astype(np.int8).tobytes(), 1)
 
         # Tracked cells first: they need the previous state and time.
         r = self._rows

@@ -7,7 +7,7 @@ shifts both sides alike.
 Three cases: idealised patrol maps (every cell inside the building seen every time);
 patrol maps with the live mapper's coverage (rooms unknown behind shut doors in a
 random subset of patrols, 1–5 % of the cells missed at random, furniture moved now and
-then) over 1000 maps; and one building of 48M cells (600 m × 400 m at 5 cm).
+then) over 1000 maps; and one building of 48M cells (400 m × 300 m at 5 cm).
 """
 
 from __future__ import annotations
@@ -220,9 +220,11 @@ def bench_live_coverage(quick: bool = False) -> list[Figure]:
 
 
 def bench_building(quick: bool = False) -> list[Figure]:
-    """One 600 m × 400 m building at 5 cm: 12000 × 8000 cells."""
-    shape = (800, 1200) if quick else (8000, 12000)
-    n_maps = 3 if quick else 6
+    """One building of 48M cells, 400 m × 300 m at 5 cm (8000 × 6000 cells), patrolled
+    with the live mapper's coverage. Its first patrols are the costly ones: every one
+    brings hundreds of thousands of cells that change for the first time."""
+    shape = (600, 800) if quick else (6000, 8000)
+    n_maps = 3 if quick else 8
     rng = np.random.default_rng(48)
     world = make_world(shape, 0.02, rng)
     times = patrol_times(n_maps, rng)

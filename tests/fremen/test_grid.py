@@ -240,8 +240,8 @@ def test_closed_rooms_and_scattered_misses_cost_little():
         unknown_inside.append(np.mean(m[world.base >= 0] < 0))
     assert max(unknown_inside) > 0.1  # some rooms were shut
     assert g.tracked_cells <= full.tracked_cells == world.cells.size
-    # The misses cost their gap records and nothing else...
-    assert g.model_bytes() - g.gap_bytes() <= full.model_bytes()
+    # The misses cost their gap records, and a little in the deflated first map...
+    assert g.model_bytes() - g.gap_bytes() <= full.model_bytes() + world.base.size // 50
     # ... which take about a byte per missed cell, less in shut rooms.
     missed = sum(unknown_inside) * np.count_nonzero(world.base >= 0)
     assert g.gap_bytes() < 0.5 * missed
