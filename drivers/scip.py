@@ -202,10 +202,15 @@ class SensorParams:
 
     @classmethod
     def from_pp(cls, fields: Mapping[str, str], rated_max_m: float | None = None) -> SensorParams:
-        """Build from a decoded ``PP`` reply. Raises :class:`ScipFormatError`."""
+        """Build from a decoded ``PP`` reply.
+
+        Raises :class:`ScipFormatError` for missing fields and for values no sensor has
+        (no steps, no rotation, steps outside a revolution or SCIP's four digits), which
+        would otherwise turn into divisions by zero or commands the sensor refuses.
+        """
         try:
             dmax = int(fields["DMAX"])
-            return cls(
+            p = cls(
                 model=fields.get("MODL", "unknown"),
                 dmin_mm=int(fields["DMIN"]),
                 dmax_mm=dmax,
@@ -218,6 +223,18 @@ class SensorParams:
             )
         except (KeyError, ValueError) as exc:
             raise ScipFormatError(f"incomplete PP fields: {exc}") from None
+        if not (
+            0 <= p.dmin_mm < p.dmax_mm
+            and 0 < p.ares <= 9999
+            and 0 <= p.amin <= p.amax < min(p.ares, 10000)
+            and 0 <= p.afrt < p.ares
+            and p.scan_rpm > 0
+        ):
+            raise ScipFormatError(
+                f"implausible PP values: DMIN {p.dmin_mm}, DMAX {p.dmax_mm}, ARES {p.ares}, "
+                f"AMIN {p.amin}, AMAX {p.amax}, AFRT {p.afrt}, SCAN {p.scan_rpm}"
+            )
+        return p
 
 
 UST_10LX: Final = SensorParams(

@@ -16,6 +16,7 @@ import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -147,10 +148,14 @@ class MapGate:
         _, meta, arrays = storage.unpack(
             storage.read_file(path), self.KIND, (self.VERSION,), str(path)
         )
-        t = meta.get("t_s")
+        t: Any = meta.get("t_s")
         data = arrays.get("data")
         n = self.grid.shape[0] * self.grid.shape[1]
-        if not isinstance(t, int | float) or isinstance(t, bool) or not math.isfinite(t):
+        try:
+            valid_time = not isinstance(t, bool) and math.isfinite(t)
+        except (TypeError, OverflowError):
+            valid_time = False
+        if not valid_time:
             raise storage.StorageError(f"{path}: hypothesis map without a valid time")
         if (
             data is None or data.shape != (n,) or not np.issubdtype(data.dtype, np.integer)

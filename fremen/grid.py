@@ -177,11 +177,25 @@ def _check_tables(a: dict[str, np.ndarray], n: int, m: int, source: str) -> byte
     cells = a["cells"].astype(np.int64)
     if not np.array_equal(np.sort(cells), np.flatnonzero(state >= int(_TRACKED))):
         raise _bad(source, "the sparse table's cells disagree with the per-cell states")
-    if cells.size and (np.any(a["n"] < 1) or not np.all(np.isfinite(a["n"]))):
-        raise _bad(source, "a tracked cell has no observations")
-    for name in ("sum_s", "lam_sum", "spec_s", "spec_1", "prefix"):
+    for name in ("n", "sum_s", "lam_sum", "spec_s", "spec_1", "prefix"):
         if not np.all(np.isfinite(a[name])):
             raise _bad(source, f"array {name} holds non-finite values")
+    # Sums over a cell's observations: n of them, each s in [0, 1] and |e^{−jωt}| = 1.
+    n_obs = a["n"].astype(np.float64)
+    slack = 1e-6 * (1.0 + n_obs)
+    if cells.size and (
+        np.any(n_obs < 1) or np.any(n_obs > m) or np.any(a["lam_sum"] < 0)
+        or np.any(a["sum_s"] < -slack) or np.any(a["sum_s"] > n_obs + slack)
+        or np.any(np.abs(a["spec_s"]) > (n_obs + slack)[:, None])
+        or np.any(np.abs(a["spec_1"]) > (n_obs + slack)[:, None])
+    ):
+        raise _bad(source, "a tracked cell's sums are impossible for its observations")
+    prefix = a["prefix"]
+    if prefix.shape[0] and (
+        np.any(prefix[0] != 0)
+        or np.any(np.abs(prefix) > np.arange(prefix.shape[0])[:, None] + 1e-6 * (1 + m))
+    ):
+        raise _bad(source, "the per-map prefix sums are impossible")
     static = np.ascontiguousarray(a["static_z"], dtype=np.uint8).tobytes()
     if m:
         try:

@@ -153,6 +153,12 @@ def _construct_mapping_no_duplicates(
     out: dict[Any, Any] = {}
     for key_node, value_node in node.value:
         key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"unhashable key {key!r}", key_node.start_mark
+            ) from None
         if key in out:
             raise yaml.constructor.ConstructorError(
                 None, None, f"duplicate key {key!r}", key_node.start_mark
@@ -170,7 +176,10 @@ def _as_float(value: Any, key: str, source: Path) -> float:
     # bool is an int subclass; "resolution: true" is a typo, not 1.0.
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise MapFormatError(f"{source}: '{key}' must be a number, got {value!r}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:
+        raise MapFormatError(f"{source}: '{key}' is out of range, got {value!r}") from None
     if not math.isfinite(out):
         raise MapFormatError(f"{source}: '{key}' must be finite, got {value!r}")
     return out
@@ -186,6 +195,8 @@ def _parse_yaml(path: Path) -> tuple[dict[str, Any], Path]:
         doc = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass: no arbitrary objects
     except yaml.YAMLError as exc:
         raise MapFormatError(f"{path}: invalid YAML ({exc})") from exc
+    except RecursionError:
+        raise MapFormatError(f"{path}: invalid YAML (nested too deeply)") from None
     if not isinstance(doc, Mapping):
         raise MapFormatError(f"{path}: expected a YAML mapping, got {type(doc).__name__}")
 

@@ -142,6 +142,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from nodes.bench import localiser as bench_localiser
 
         return bench_localiser.main(args.what, args.json, quick=args.quick)
+    if args.what == "fuzz":
+        from nodes.bench import fuzz as bench_fuzz
+
+        return bench_fuzz.main(args.json, quick=args.quick)
     from nodes.bench import fremen as bench
 
     return bench.main(args.what, args.json, quick=args.quick)
@@ -241,7 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=cmd_map_info)
 
     bench = sub.add_parser("bench", help="performance figures (a table and JSON)")
-    bench.add_argument("what", choices=["fremen", "sim", "localiser", "mapper", "planner"])
+    bench.add_argument("what",
+                       choices=["fremen", "sim", "localiser", "mapper", "planner", "fuzz"])
     bench.add_argument("--map", default=None, help="planner: a ROS map_server YAML to use")
     bench.add_argument("--json", default=None)
     bench.add_argument("--quick", action="store_true", help="smaller set-up, for smoke tests")

@@ -223,3 +223,12 @@ def test_damaged_and_stale_hypotheses_are_moved_aside_on_start(tmp_path):
     g.integrate(_world(), T0 + 180)
     assert MapGate(g, GateConfig(), hypothesis_dir=tmp_path).pending_hypothesis == []
     assert any((tmp_path / "archive").iterdir())
+
+
+def test_a_hypothesis_file_with_a_time_too_large_for_a_float_is_refused(tmp_path):
+    data = storage.pack(MapGate.KIND, MapGate.VERSION, {"t_s": 10**400},
+                        {"data": np.zeros(120, np.int8)})
+    path = tmp_path / "huge.map"
+    path.write_bytes(data)
+    with pytest.raises(storage.StorageError, match="huge.map: hypothesis map without a valid"):
+        MapGate(FremenGrid((10, 12), 0.05))._read(path)

@@ -83,3 +83,13 @@ def test_map_from_sim_writes_a_loadable_seed_map(tmp_path):
     cells, meta = mapio.load_map_yaml(out)
     assert meta.resolution_m == pytest.approx(0.1)
     assert (cells == 100).any() and (cells == 0).any() and (cells == -1).any()
+
+
+def test_bench_fuzz_quick_finds_no_crash(tmp_path, capsys):
+    out = tmp_path / "fuzz.json"
+    assert main(["bench", "fuzz", "--quick", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    figures = {f["name"]: f for f in doc["figures"]}
+    assert figures["all targets: inputs"]["value"] > 2000
+    assert figures["all targets: crashes"]["value"] == 0
+    assert all(f["met"] is not False for f in doc["figures"]), capsys.readouterr().out
