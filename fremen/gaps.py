@@ -130,15 +130,29 @@ def decode_cells(blob: bytes) -> CellSet:
     return CellSet(singles, starts, ends)
 
 
+#: Cells per independently deflated piece of a record: a promotion reads only the pieces
+#: holding its cells, at a cost of about 4 % of the records' size.
+CHUNK_CELLS = 1 << 16
+
+
 class GapLog:
     """One record per integrated map of the cells it left unknown among those seen.
 
+    A record is cut into pieces of ``chunk_cells`` consecutive cells, each deflated on
+    its own behind a table of their lengths, so that looking up a few cells (a piece of
+    furniture that moved) inflates only their pieces.
+
     Args:
         n_cells: cells in the grid (flat indices 0..n_cells−1).
+        chunk_cells: cells per piece.
     """
 
-    def __init__(self, n_cells: int) -> None:
+    def __init__(self, n_cells: int, chunk_cells: int = CHUNK_CELLS) -> None:
+        if chunk_cells < 1:
+            raise ValueError("chunk_cells must be >= 1")
         self.n_cells = int(n_cells)
+        self.chunk_cells = int(chunk_cells)
+        self.n_chunks = max(1, -(-self.n_cells // self.chunk_cells))
         self._blobs: list[bytes] = []
         self._absolute: list[bool] = []
 
@@ -149,6 +163,49 @@ class GapLog:
     def nbytes(self) -> int:
         """Bytes of encoded records plus one flag and one pointer per record."""
         return sum(len(b) for b in self._blobs) + 9 * len(self._blobs)
+
+    # ------------------------------------------------------------------ records
+    def encode(self, idx: np.ndarray) -> bytes:
+        """One record of strictly increasing flat indices: a table of piece lengths
+        (uint32 each), then the pieces, each relative to its first cell; b"" if empty."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.size == 0:
+            return b""
+        c = self.chunk_cells
+        bounds = np.searchsorted(idx, np.arange(self.n_chunks + 1, dtype=np.int64) * c)
+        lengths = np.zeros(self.n_chunks, dtype="<u4")
+        pieces = []
+        for k in np.flatnonzero(np.diff(bounds)):
+            piece = encode_cells(idx[bounds[k] : bounds[k + 1]] - k * c)
+            lengths[k] = len(piece)
+            pieces.append(piece)
+        return lengths.tobytes() + b"".join(pieces)
+
+    def _pieces(self, blob: bytes) -> np.ndarray:
+        """Start offsets of the pieces in a non-empty record (n_chunks + 1)."""
+        head = 4 * self.n_chunks
+        if len(blob) < head:
+            raise GapLogError("gap record shorter than its table of pieces")
+        lengths = np.frombuffer(blob, "<u4", self.n_chunks).astype(np.int64)
+        offsets = head + np.concatenate(([0], np.cumsum(lengths)))
+        if offsets[-1] != len(blob):
+            raise GapLogError("gap record length does not match its table of pieces")
+        return offsets
+
+    def decode(self, blob: bytes) -> CellSet:
+        """The whole set of one record (for checks and tests)."""
+        empty = np.empty(0, dtype=np.int64)
+        if not blob:
+            return CellSet(empty, empty, empty)
+        offsets = self._pieces(blob)
+        sets = [(k, decode_cells(blob[offsets[k] : offsets[k + 1]]))
+                for k in range(self.n_chunks) if offsets[k + 1] > offsets[k]]
+        c = self.chunk_cells
+        return CellSet(
+            np.concatenate([empty] + [cs.singles + k * c for k, cs in sets]),
+            np.concatenate([empty] + [cs.starts + k * c for k, cs in sets]),
+            np.concatenate([empty] + [cs.ends + k * c for k, cs in sets]),
+        )
 
     def append(self, unknown: np.ndarray, changed: Callable[[], np.ndarray]) -> None:
         """Record the next map.
@@ -165,15 +222,15 @@ class GapLog:
         if self._blobs and unknown.any():
             delta = changed()
             if _boundaries(delta) < _boundaries(unknown):
-                self._blobs.append(encode_cells(np.flatnonzero(delta)))
+                self._blobs.append(self.encode(np.flatnonzero(delta)))
                 self._absolute.append(False)
                 return
-        self._blobs.append(encode_cells(np.flatnonzero(unknown)))
+        self._blobs.append(self.encode(np.flatnonzero(unknown)))
         self._absolute.append(True)
 
     def copy(self) -> GapLog:
         """An independent log (records are immutable bytes and are shared)."""
-        log = GapLog(self.n_cells)
+        log = GapLog(self.n_cells, self.chunk_cells)
         log._blobs = list(self._blobs)
         log._absolute = list(self._absolute)
         return log
@@ -182,6 +239,7 @@ class GapLog:
         self._blobs.append(bytes(blob))
         self._absolute.append(bool(absolute))
 
+    # ------------------------------------------------------------------ look-ups
     def gap_sums(
         self, cells: np.ndarray, after: np.ndarray, before: np.ndarray, phasors: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -209,13 +267,19 @@ class GapLog:
             if self._absolute[j]:
                 start = j
                 break
+        # The queried cells, grouped by the piece of a record that holds them.
+        chunk = c // self.chunk_cells
+        order = np.argsort(chunk, kind="stable")
+        keys, first = np.unique(chunk[order], return_index=True)
+        groups = [(int(k), order[a:b], c[order[a:b]] - int(k) * self.chunk_cells)
+                  for k, a, b in zip(keys, first, [*first[1:], c.size], strict=True)]
         state = np.zeros(c.size, dtype=bool)
         for j in range(start, stop):
             blob = self._blobs[j]
             if self._absolute[j]:
-                state = decode_cells(blob).contains(c) if blob else np.zeros(c.size, dtype=bool)
+                state = self._contains(blob, groups, c.size)
             elif blob:
-                state ^= decode_cells(blob).contains(c)
+                state ^= self._contains(blob, groups, c.size)
             if j <= lo or not state.any():
                 continue
             rows = np.flatnonzero(state & (after < j) & (j < before))
@@ -224,20 +288,39 @@ class GapLog:
                 sums[rows] += phasors[j]
         return count, sums
 
+    def _contains(self, blob: bytes, groups: list[tuple[int, np.ndarray, np.ndarray]],
+                  size: int) -> np.ndarray:
+        hit = np.zeros(size, dtype=bool)
+        if not blob:
+            return hit
+        offsets = self._pieces(blob)
+        for k, where, local in groups:
+            a, b = int(offsets[k]), int(offsets[k + 1])
+            if b > a:
+                hit[where] = decode_cells(blob[a:b]).contains(local)
+        return hit
+
     def validate(self) -> None:
         """Decode every record; raises :class:`GapLogError` naming the first bad one."""
         for j, blob in enumerate(self._blobs):
+            if not blob:
+                continue
             try:
-                cs = decode_cells(blob)
+                offsets = self._pieces(blob)
+                for k in range(self.n_chunks):
+                    a, b = int(offsets[k]), int(offsets[k + 1])
+                    if b == a:
+                        continue
+                    cs = decode_cells(blob[a:b])
+                    for arr in (cs.singles, cs.starts):
+                        if arr.size and (arr[0] < 0 or np.any(np.diff(arr) <= 0)):
+                            raise GapLogError("cells out of order")
+                    top = max(int(cs.singles[-1]) if cs.singles.size else -1,
+                              int(cs.ends[-1]) - 1 if cs.ends.size else -1)
+                    if top >= self.chunk_cells or k * self.chunk_cells + top >= self.n_cells:
+                        raise GapLogError(f"cell {k * self.chunk_cells + top} outside the grid")
             except GapLogError as exc:
                 raise GapLogError(f"record of map {j}: {exc}") from None
-            for arr in (cs.singles, cs.starts):
-                if arr.size and (arr[0] < 0 or np.any(np.diff(arr) <= 0)):
-                    raise GapLogError(f"record of map {j}: cells out of order")
-            top = max(int(cs.singles[-1]) if cs.singles.size else -1,
-                      int(cs.ends[-1]) - 1 if cs.ends.size else -1)
-            if top >= self.n_cells:
-                raise GapLogError(f"record of map {j}: cell {top} outside the grid")
 
     # ------------------------------------------------------------------ persistence
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -248,21 +331,25 @@ class GapLog:
             "gap_blob": blob,
             "gap_offsets": offsets,
             "gap_absolute": np.array(self._absolute, dtype=np.uint8),
+            "gap_chunk_cells": np.array([self.chunk_cells], dtype=np.int64),
         }
 
     @classmethod
     def from_arrays(cls, n_cells: int, blob: np.ndarray, offsets: np.ndarray,
-                    absolute: np.ndarray) -> GapLog:
+                    absolute: np.ndarray, chunk_cells: np.ndarray) -> GapLog:
         """Rebuild a log written by :meth:`to_arrays`; raises :class:`GapLogError`."""
         off = np.asarray(offsets, dtype=np.int64)
         flags = np.asarray(absolute)
+        chunk = np.asarray(chunk_cells)
         if blob.ndim != 1 or off.ndim != 1 or flags.shape != (max(off.size - 1, 0),):
             raise GapLogError("gap arrays have inconsistent shapes")
+        if chunk.shape != (1,) or chunk.dtype.kind not in "iu" or not 1 <= int(chunk[0]) <= 2**31:
+            raise GapLogError("gap chunk size must be one positive integer")
         if off.size == 0 or off[0] != 0 or off[-1] != blob.size or np.any(np.diff(off) < 0):
             raise GapLogError("gap offsets do not tile the gap blob")
-        if not np.isin(flags, (0, 1)).all():
-            raise GapLogError("gap flags must be 0 or 1")
-        log = cls(n_cells)
+        if not np.isin(flags, (0, 1)).all() or (flags.size and not flags[0]):
+            raise GapLogError("gap flags must be 0 or 1, the first one 1")
+        log = cls(n_cells, int(chunk[0]))
         data = np.ascontiguousarray(blob, dtype=np.uint8).tobytes()
         for j in range(off.size - 1):
             log.append_encoded(data[off[j] : off[j + 1]], bool(flags[j]))
@@ -288,7 +375,7 @@ class GapLog:
         log.append_encoded(b"", True)
         for j in range(1, n_maps):
             joined = np.sort(cells[bounds[j - 1] : bounds[j]])
-            log.append_encoded(encode_cells(joined), False)
+            log.append_encoded(log.encode(joined), False)
         return log
 
     def records(self) -> Sequence[tuple[bytes, bool]]:

@@ -240,8 +240,11 @@ class FremenGrid:
         if len(origin) != 3 or not all(math.isfinite(float(v)) for v in origin):
             raise ValueError(f"origin must be (x_m, y_m, yaw_rad), got {origin}")
         periods = np.asarray(periods_s, dtype=np.float64)
-        if periods.ndim != 1 or periods.size == 0 or not np.all(periods > 0):
-            raise ValueError("periods_s must be a non-empty list of positive periods")
+        if (
+            periods.ndim != 1 or periods.size == 0 or not np.all(periods >= 1e-3)
+            or not np.all(np.isfinite(periods))
+        ):
+            raise ValueError("periods_s must be a non-empty list of finite periods >= 1 ms")
         if order < 0:
             raise ValueError(f"order must be >= 0, got {order}")
         self.shape: tuple[int, int] = (h, w)
@@ -814,7 +817,8 @@ class FremenGrid:
                 "spec_s": (r, k), "spec_1": (r, k), "prefix": (m + 1, k), "times": (m,),
             }
             checks |= (
-                {"gap_offsets": (m + 1,), "gap_absolute": (m,)} if version >= 2
+                {"gap_offsets": (m + 1,), "gap_absolute": (m,), "gap_chunk_cells": (1,)}
+                if version >= 2
                 else {"slot": (n,), "static": (n,)}
             )
             for name, shape in checks.items():
@@ -826,7 +830,8 @@ class FremenGrid:
                 a = _from_version_1(a, r, source)
             static = _check_tables(a, n, m, source)
             if version >= 2:
-                gaps = GapLog.from_arrays(n, a["gap_blob"], a["gap_offsets"], a["gap_absolute"])
+                gaps = GapLog.from_arrays(n, a["gap_blob"], a["gap_offsets"], a["gap_absolute"],
+                                          a["gap_chunk_cells"])
             else:
                 gaps = GapLog.from_contiguous(n, m, a["last"], a["state"] <= 100)
         except GapLogError as exc:

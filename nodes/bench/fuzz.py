@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import json
 import math
 import tempfile
 import time
@@ -587,7 +588,8 @@ def _mutate_sealed(kind: str) -> Callable[[bytes, Rng], bytes]:
         version, meta, arrays = storage.unpack(seed, kind, (1, 2, 3))
         for _ in range(int(rng.integers(1, 4))):
             if rng.random() < 0.3 or not arrays:
-                meta = _mutate_tree(meta, rng)
+                # Through JSON as a writer would: its keys are strings.
+                meta = json.loads(json.dumps(_mutate_tree(meta, rng)))
                 continue
             name = list(arrays)[int(rng.integers(len(arrays)))]
             a = arrays[name]
@@ -732,13 +734,13 @@ def targets() -> list[Target]:
                           weight=0.3))
     out += [
         Target("config.load_stack", "ConfigError", stack_texts, mutate_yaml,
-               _check_load_stack, weight=0.3),
+               _check_load_stack, weight=0.1),
         Target("FremenGrid.from_bytes", "StorageError", grid_files,
                _mutate_sealed(FremenGrid.FORMAT_KIND), _check_grid_file, weight=0.3),
         Target("MapGate hypothesis file", "StorageError", hypothesis_files,
                _mutate_sealed(MapGate.KIND), _check_hypothesis_file, weight=0.3),
         Target("mapio.load_map_yaml", "MapFormatError", map_files, _mutate_map_files,
-               _check_map_files, weight=0.3),
+               _check_map_files, weight=0.1),
     ]
     return out
 

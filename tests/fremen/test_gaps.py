@@ -86,16 +86,29 @@ def _brute_gap_sums(unknown, cells, after, before, phasors):
 
 
 @settings(max_examples=100, deadline=None)
+@given(cell_sets(), st.integers(1, 5000))
+def test_records_cut_into_pieces_decode_to_the_same_set(mask, chunk_cells):
+    log = GapLog(mask.size, chunk_cells)
+    idx = np.flatnonzero(mask)
+    cs = log.decode(log.encode(idx))
+    expanded = np.sort(np.concatenate(
+        [cs.singles] + [np.arange(a, b) for a, b in zip(cs.starts, cs.ends, strict=True)]
+    ))
+    np.testing.assert_array_equal(expanded, idx)
+
+
+@settings(max_examples=100, deadline=None)
 @given(st.integers(1, 40), st.integers(1, 30), st.data())
 def test_gap_sums_equal_brute_force_whatever_record_kinds(n_cells, n_maps, data):
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    chunk_cells = data.draw(st.sampled_from([1, 3, 16, 1 << 16]))
     p = data.draw(st.sampled_from([0.0, 0.1, 0.5, 0.9]))
     unknown = rng.random((n_maps, n_cells)) < p
     # Some cells are unknown for long stretches, which delta records encode smaller.
     for c in rng.choice(n_cells, size=n_cells // 3, replace=False):
         a = int(rng.integers(0, n_maps))
         unknown[a : a + int(rng.integers(1, n_maps + 1)), c] = True
-    log = GapLog(n_cells)
+    log = GapLog(n_cells, chunk_cells)
     for j in range(n_maps):
         prev = unknown[j - 1] if j else np.zeros(n_cells, dtype=bool)
         log.append(unknown[j], lambda j=j, prev=prev: unknown[j] ^ prev)
@@ -113,10 +126,12 @@ def test_gap_sums_equal_brute_force_whatever_record_kinds(n_cells, n_maps, data)
 
 
 def test_log_arrays_that_do_not_tile_are_refused():
-    log = GapLog(10)
+    log = GapLog(10, chunk_cells=4)
     log.append(np.ones(10, dtype=bool), lambda: np.ones(10, dtype=bool))
-    a = log.to_arrays()
+    a = {k[4:]: v for k, v in log.to_arrays().items()}
     with pytest.raises(GapLogError, match="tile"):
-        GapLog.from_arrays(10, a["gap_blob"][:-1], a["gap_offsets"], a["gap_absolute"])
+        GapLog.from_arrays(10, **(a | {"blob": a["blob"][:-1]}))
     with pytest.raises(GapLogError, match="outside the grid"):
-        GapLog.from_arrays(5, a["gap_blob"], a["gap_offsets"], a["gap_absolute"])
+        GapLog.from_arrays(9, **a)
+    with pytest.raises(GapLogError, match="table of pieces"):
+        GapLog.from_arrays(10, **(a | {"chunk_cells": np.array([2])}))
