@@ -181,6 +181,8 @@ def bench_live_coverage(quick: bool = False) -> list[Figure]:
             a = time.perf_counter()
             grid.predict(t + 600.0)
             t_pred.append(time.perf_counter() - a)
+    # The generator's state and the last map belong to the bench, not to the model.
+    del maps, m
     rss = _rss() - rss0
     model = grid.model_bytes()
     dense = DenseFremenStore.nbytes_for(shape[0] * shape[1], len(grid.periods_s))

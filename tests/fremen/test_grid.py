@@ -321,6 +321,12 @@ def test_a_version_1_file_is_read_and_continues_exactly():
             np.testing.assert_allclose(alpha[c], alpha_b, atol=1e-5)
 
 
+@pytest.mark.parametrize("periods", [[], [0.0], [5e-324], [np.inf], [np.nan, DAY_S]])
+def test_periods_without_a_finite_frequency_are_refused(periods):
+    with pytest.raises(ValueError, match="periods_s"):
+        FremenGrid((2, 2), 0.05, periods_s=periods)
+
+
 def test_bad_maps_are_refused_with_clear_errors():
     g = FremenGrid((2, 2), 0.05)
     with pytest.raises(GridMismatchError, match="shape"):
