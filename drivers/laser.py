@@ -62,6 +62,14 @@ class LaserScanData:
     range_min_m: float
     range_max_m: float
     timestamp_ms: int  # the sensor's clock, unwrapped
+    #: The sensor's clock as it reads, before unwrapping (a SCIP counter modulo 2**24):
+    #: what to map onto the robot's clock, since an unwrapper cannot follow a jump of
+    #: more than half the counter's period (the simulator's warps are hours).
+    raw_timestamp_ms: int | None = None
+
+    @property
+    def device_timestamp_ms(self) -> int:
+        return self.timestamp_ms if self.raw_timestamp_ms is None else self.raw_timestamp_ms
 
 
 HANDSHAKE_OK = frozenset({"0", "00", "0E"})
@@ -180,6 +188,7 @@ class ScipSession:
             range_min_m=p.range_min_m,
             range_max_m=rmax,
             timestamp_ms=self.unwrap.update(msg.timestamp_ms),
+            raw_timestamp_ms=int(msg.timestamp_ms) % scip.TIMESTAMP_MODULUS,
         )
 
     @property

@@ -140,7 +140,7 @@ class DriverNode(Node):
             child_frame_id=self.cfg.base_frame_id, pose=pwc, twist=twc))
 
     def publish_scan(self, d: LaserScanData) -> None:
-        t = self.laser_clock.stamp(d.timestamp_ms / 1000.0, self.now())
+        t = self.laser_clock.stamp(d.device_timestamp_ms / 1000.0, self.now())
         cls = messages.msg_class("sensor_msgs/msg/LaserScan")
         self.scan_pub.put(cls(
             header=messages.header(t, self.robot.laser.frame_id),

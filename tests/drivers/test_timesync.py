@@ -73,3 +73,19 @@ def test_lasers_map_their_own_counters() -> None:
     assert abs(scip_clock.stamp(round(t * 1000) % 2**24 / 1000.0, t + 0.2) - t) < 1e-6
     assert make_clock(LaserDriverConfig(kind="s300")).modulus_s is None
 
+
+
+def test_a_warp_of_hours_is_followed_by_the_raw_counter() -> None:
+    """The simulator warps by hours while the robot charges; SCIP's unwrapper cannot tell
+    such a jump from a step back, so the raw counter is what is mapped."""
+    from drivers import scip
+    from drivers.laser import LaserScanData
+
+    clock = DeviceClock(StampSource.DEVICE, modulus_s=SCIP_MODULUS_S)
+    unwrap = scip.TimestampUnwrapper()
+    for t in (1_457_535_600.0, 1_457_535_600.1, 1_457_550_000.0):  # 15:00, then 19:00
+        raw = round(t * 1000) % 2**24
+        d = LaserScanData(np.zeros(1, np.float32), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                          timestamp_ms=unwrap.update(raw), raw_timestamp_ms=raw)
+        assert abs(clock.stamp(d.device_timestamp_ms / 1000.0, t + 0.05) - t) < 1e-6
+    assert unwrap.backward_steps == 1  # the unwrapped value froze at the warp
