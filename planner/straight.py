@@ -45,6 +45,8 @@ class StraightMoveConfig:
             beyond the robot's radius stops the robot.
         timeout_s: the move fails (``stuck``) if not done in this long.
         slow_down_m: within this of the goal the speed falls linearly to a third.
+        seat_m: after the charger first reports contact, the robot goes on this far
+            (slowly) to seat itself, rather than stop on the contacts' very edge.
     """
 
     speed_mps: float = 0.15
@@ -57,6 +59,7 @@ class StraightMoveConfig:
     clearance_m: float = 0.05
     timeout_s: float = 30.0
     slow_down_m: float = 0.2
+    seat_m: float = 0.04
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "yaw_rate_radps", "position_tolerance_m",
@@ -107,6 +110,7 @@ class StraightMove:
         self.radius_m = robot_radius_m
         self.started_s = now_s
         self._started_docked: bool | None = None
+        self._contact_at: Pose2D | None = None
         dx, dy = goal[0] - start[0], goal[1] - start[1]
         self.length_m = math.hypot(dx, dy)
         self.line_yaw = math.atan2(dy, dx) if self.length_m > 1e-9 else start[2]
@@ -147,9 +151,18 @@ class StraightMove:
             return StraightStep(0.0, 0.0, done=True)
         if self._started_docked is None and docked is not None:
             self._started_docked = docked
-        if docked and self._started_docked is False:
-            self.phase = _Phase.DONE
-            return StraightStep(0.0, 0.0, done=True, message="docked: the charger reports contact")
+        if docked and self._started_docked is False and self._contact_at is None:
+            self._contact_at = pose
+        if self._contact_at is not None:
+            moved = math.hypot(pose[0] - self._contact_at[0], pose[1] - self._contact_at[1])
+            remaining, _ = self._along_and_across(pose)
+            if moved >= cfg.seat_m or remaining <= cfg.position_tolerance_m:
+                self.phase = _Phase.DONE
+                return StraightStep(0.0, 0.0, done=True,
+                                    message="docked: the charger reports contact")
+            speed = cfg.speed_mps / 3.0
+            return StraightStep(-speed if self.reverse else speed, 0.0,
+                                message="seating on the charger")
         if now_s - self.started_s > cfg.timeout_s:
             return StraightStep(0.0, 0.0, failure="stuck",
                                 message=f"straight move not done in {cfg.timeout_s:.0f} s")

@@ -63,7 +63,10 @@ def default_mcl() -> MclConfig:
     less than the robot, and the estimate falls behind by about 4 % of the distance
     driven; nav2's beam combination (1 + Σ p³) is so flat that the few beams which do see
     a doorway cannot pull it back. The product of beam likelihoods, softened by an exponent
-    of 0.1 against correlated beams, and motion noise of 5 % keep it within centimetres.
+    of 0.1 against correlated beams, keeps it within centimetres, with motion noise of a
+    prior for good wheel odometry: α3 = 0.01, a translation error of 10 % (1σ) of each
+    increment, since along 8 m of featureless corridor every bit of translation noise
+    walks the estimate away unchecked (α3 = 0.05 let it wander 0.3 m there).
     Random particles are injected only when the likelihood drops by more than
     ``recovery_threshold``: injecting at every dip kept KLD sampling at its 10 000-particle
     maximum, too slow to use every scan at a 10× real-time factor (and skipped scans cost
@@ -78,7 +81,7 @@ def default_mcl() -> MclConfig:
         recovery_alpha_fast=0.1,
         recovery_threshold=RECOVERY_THRESHOLD,
         global_particles=100000,
-        motion=OdometryMotionConfig(0.05, 0.05, 0.05, 0.05),
+        motion=OdometryMotionConfig(0.05, 0.05, 0.01, 0.05),
         sensor=SensorModelConfig(sigma_hit_m=0.2, max_beams=30, combine="product",
                                  product_exponent=0.1),
     )

@@ -91,8 +91,11 @@ def test_far_off_the_line_is_a_failure() -> None:
 def test_docking_ends_when_the_charger_reports_contact() -> None:
     move = StraightMove(CFG, (1.15, 9.75, 0.0), (0.55, 9.75, 0.0), 0.35, 0.0)
     assert move.step((1.15, 9.75, 0.0), 0.0, docked=False).v_mps < 0
-    # The estimate says 10 cm to go; the contacts say the robot is on the charger.
+    # The estimate says 10 cm to go; the contacts say the robot is on the charger: it
+    # seats itself a few centimetres further, slowly, and is done.
     s = move.step((0.65, 9.75, 0.0), 1.0, docked=True)
+    assert not s.done and -CFG.speed_mps / 2 < s.v_mps < 0
+    s = move.step((0.60, 9.75, 0.0), 1.5, docked=True)
     assert s.done and s.v_mps == 0.0 and "charger" in s.message
     # Undocking starts on the charger: its contacts do not end the move.
     off = StraightMove(CFG, (0.55, 9.75, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
