@@ -53,6 +53,7 @@ NAV_STATUS = Topic("nav/status", own_type("NavStatus"))
 PATROL_STATE = Topic("patrol/state", own_type("PatrolState"))
 PATROL_REPORT = Topic("patrol/report", own_type("PatrolReport"))
 MAP_EVENTS = Topic("map/events", own_type("IntegrationResult"))
+ROSOUT = Topic("rosout", "rcl_interfaces/msg/Log")
 CLOCK = Topic("clock", "rosgraph_msgs/msg/Clock")
 GROUND_TRUTH = Topic("ground_truth", "geometry_msgs/msg/PoseStamped")
 
@@ -64,8 +65,8 @@ MAP_INTEGRATE = Service("map/integrate", "nav_msgs/msg/OccupancyGrid", own_type(
 
 TOPICS: tuple[Topic, ...] = (
     SCAN, ODOM, CMD_VEL, BATTERY, BASE_STATE, POSE, PARTICLES, INITIAL_POSE, MAP,
-    PATROL_MAP, GOAL, PLAN, NAV_STATUS, PATROL_STATE, PATROL_REPORT, MAP_EVENTS, CLOCK,
-    GROUND_TRUTH,
+    PATROL_MAP, GOAL, PLAN, NAV_STATUS, PATROL_STATE, PATROL_REPORT, MAP_EVENTS, ROSOUT,
+    CLOCK, GROUND_TRUTH,
 )
 SERVICES: tuple[Service, ...] = (MAP_PREDICT, MAP_INTEGRATE)
 

@@ -22,7 +22,7 @@ from typing import Any
 import zenoh
 
 from fremen.localisation.events import Outputs
-from nodes.runtime import keys, messages
+from nodes.runtime import keys, messages, rosout
 from nodes.runtime.config import StackConfig, ZenohConfig
 from nodes.runtime.inputs import Mailbox
 from nodes.runtime.robot import RobotDescription, load_robot
@@ -156,6 +156,8 @@ class Node:
         self.session = zenoh.open(zenoh_config(stack.zenoh))
         self._sim_time: float | None = None
         self._tick = threading.Condition()
+        #: This node's log records on ``{ns}/rosout`` (the recorder keeps them).
+        self.rosout = rosout.install(self.log, self.publisher(keys.ROSOUT).put, self.now, name)
         if stack.use_sim_time:
             self.subscribe(keys.CLOCK, self._on_clock)
         self._token: Any = None
@@ -468,6 +470,8 @@ class Node:
                 self._token.undeclare()
             except Exception:
                 pass
+        self.rosout.close()
+        self.log.removeHandler(self.rosout)
         self.session.close()
         if self.drops.counts:
             self.log.info("dropped inputs: %s", dict(self.drops.counts))
