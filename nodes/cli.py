@@ -1,8 +1,8 @@
 """The ``fremen-nav`` command line.
 
-Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``demo``, ``map``
-(import / predict / info), ``bench``, ``experiment`` (door / carmen) and ``import``
-(carmen).
+Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``record`` (the
+recorder), ``replay`` (a recorded session), ``demo``, ``map`` (import / predict / info),
+``bench``, ``experiment`` (door / carmen) and ``import`` (carmen, rosbag).
 """
 
 from __future__ import annotations
@@ -39,6 +39,54 @@ def cmd_node(args: argparse.Namespace) -> int:
         return 2
     registry.validate_node_config(stack, args.name)
     registry.spec(args.name).run_function()(stack, args.name)
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from nodes.recorder import RecorderNode, RecorderNodeConfig
+    from nodes.runtime.node import setup_logging
+
+    stack = load_stack(args.config)
+    setup_logging(stack.log_level)
+    cfg = stack.node_config("recorder", RecorderNodeConfig)
+    changes: dict[str, object] = {}
+    if args.rrd is not None:
+        changes["rrd_path"] = args.rrd or None
+    if args.viewer is not None:
+        changes["viewer"] = args.viewer
+    try:
+        cfg = dataclasses.replace(cfg, **changes)
+    except ValueError as exc:
+        raise ConfigError(f"{args.config}: nodes.recorder: {exc}") from None
+    RecorderNode(stack, cfg).spin()
+    return 0
+
+
+def _key_list(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    return tuple(k for k in (p.strip() for p in text.split(",")) if k)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import signal
+
+    from nodes.tools.replay import Player, ReplayOptions, run_replay
+
+    opts = ReplayOptions(keys=_key_list(args.keys), exclude=_key_list(args.exclude) or (),
+                         rate=args.rate, fast=args.fast, start_delay_s=args.start_delay,
+                         clock="none" if args.no_clock else "auto", clock_hz=args.clock_hz,
+                         sync=_key_list(args.sync) or (), sync_timeout_s=args.sync_timeout)
+
+    def on_ready(player: Player) -> None:
+        signal.signal(signal.SIGINT, lambda *_: player.stop())
+        signal.signal(signal.SIGTERM, lambda *_: player.stop())
+
+    result = run_replay(args.file, opts, listen=args.listen, connect=args.connect,
+                        allow_truncated=args.allow_truncated, on_ready=on_ready)
+    print(result.text())
     return 0
 
 
@@ -178,6 +226,16 @@ def cmd_experiment_sim_localisation(args: argparse.Namespace) -> int:
     return localisation_sim.main(args.trials, args.seed, args.json, quick=args.quick)
 
 
+def cmd_import_rosbag(args: argparse.Namespace) -> int:
+    from nodes.tools.rosbag import import_rosbag, parse_mapping
+
+    summary = import_rosbag(args.bag, args.out, ns=args.ns, mapping=parse_mapping(args.map),
+                            odom_frame=args.odom_frame, base_frame=args.base_frame,
+                            robot=args.robot, overwrite=args.force)
+    print(summary.text())
+    return 0
+
+
 def cmd_import_carmen(args: argparse.Namespace) -> int:
     from nodes.tools.carmen import import_carmen
 
@@ -202,6 +260,37 @@ def build_parser() -> argparse.ArgumentParser:
     node.add_argument("name")
     node.add_argument("--config", required=True)
     node.set_defaults(func=cmd_node)
+
+    rec = sub.add_parser("record", help="run the recorder: everything on {ns}/** into rerun")
+    rec.add_argument("config")
+    rec.add_argument("--rrd", default=None, help="the .rrd to write (overrides "
+                     "nodes.recorder.rrd_path; '' for none)")
+    rec.add_argument("--viewer", choices=["none", "serve", "spawn", "auto"], default=None)
+    rec.set_defaults(func=cmd_record)
+
+    rp = sub.add_parser("replay", help="publish a recorded session (.rrd) again, like rosbag play")
+    rp.add_argument("file")
+    rp.add_argument("--keys", default=None, help="replay only these keys (comma-separated; "
+                    "full keys or suffixes of the recording's namespace)")
+    rp.add_argument("--exclude", default=None, help="leave these keys out")
+    speed = rp.add_mutually_exclusive_group()
+    speed.add_argument("--rate", type=float, default=1.0, help="session seconds per wall second")
+    speed.add_argument("--fast", action="store_true", help="as fast as the subscribers take it")
+    where = rp.add_mutually_exclusive_group()
+    where.add_argument("--listen", default=None, help="open an embedded router on this endpoint")
+    where.add_argument("--connect", default=None,
+                       help="join the router at this endpoint (default tcp/127.0.0.1:7447)")
+    rp.add_argument("--start-delay", type=float, default=1.0,
+                    help="wait at most this long (s) for subscribers before the first message")
+    rp.add_argument("--sync", default=None, help="lockstep on these (not replayed) keys: wait "
+                    "for the live node's output wherever the recording has one")
+    rp.add_argument("--sync-timeout", type=float, default=1.0)
+    rp.add_argument("--no-clock", action="store_true", help="do not publish {ns}/clock")
+    rp.add_argument("--clock-hz", type=float, default=100.0,
+                    help="rate of the synthetic clock when the recording has none")
+    rp.add_argument("--allow-truncated", action="store_true",
+                    help="replay a recording whose writer did not finish, up to the cut")
+    rp.set_defaults(func=cmd_replay)
 
     demo = sub.add_parser("demo", help="the simulated demo (embedded router, no robot)")
     demo.add_argument("--out", default="out/demo")
@@ -272,9 +361,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     imp_top = sub.add_parser("import", help="convert datasets for replay and the cores")
     imps = imp_top.add_subparsers(dest="import_what", required=True)
-    ic = imps.add_parser("carmen", help="a CARMEN log into a ROS 2 bag on the stack's keys")
+    ir = imps.add_parser("rosbag", help="a ROS 1 / rosbag2 (sqlite3, MCAP) bag into a "
+                         "session (.rrd) that replays")
+    ir.add_argument("bag")
+    ir.add_argument("-o", "--out", required=True, help="the .rrd to write")
+    ir.add_argument("--map", default=None, help="topic → key, e.g. /scan=scan,/odom=odom "
+                    "(common names are mapped by default)")
+    ir.add_argument("--ns", default="robot", help="namespace of the keys")
+    ir.add_argument("--odom-frame", default="odom", help="TF odometry: the parent frame")
+    ir.add_argument("--base-frame", default="base_link", help="TF odometry: the child frame")
+    ir.add_argument("--robot", default=None, help="robot description (laser mount for the views)")
+    ir.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    ir.set_defaults(func=cmd_import_rosbag)
+    ic = imps.add_parser("carmen", help="a CARMEN log into a ROS 2 bag, or a session (.rrd), "
+                         "on the stack's keys")
     ic.add_argument("log")
-    ic.add_argument("-o", "--out", required=True, help="the bag directory to write")
+    ic.add_argument("-o", "--out", required=True, help="the bag directory, or an .rrd, to write")
     ic.add_argument("--ns", default="robot", help="namespace of the bag topics")
     ic.add_argument("--odometry", choices=["auto", "log", "synthetic"], default="auto")
     ic.add_argument("--seed", type=int, default=0, help="seed of synthetic odometry")

@@ -36,6 +36,7 @@ NODES: dict[str, NodeSpec] = {
     "mapper": NodeSpec("nodes.mapper", "MapperNodeConfig"),
     "planner": NodeSpec("nodes.planner", "PlannerNodeConfig"),
     "patrol": NodeSpec("nodes.patrol", "PatrolNodeConfig"),
+    "recorder": NodeSpec("nodes.recorder", "RecorderNodeConfig"),
 }
 
 

@@ -1,4 +1,5 @@
-"""CARMEN logs → ROS 2 bags on the stack's keys (``fremen-nav import carmen LOG -o OUT``).
+"""CARMEN logs → ROS 2 bags or ``.rrd`` sessions on the stack's keys
+(``fremen-nav import carmen LOG -o OUT``; an ``OUT`` ending in ``.rrd`` is a session).
 
 A bag written here holds CDR messages of exactly the types of our key space, so the
 replay node can put them back on Zenoh unchanged:
@@ -53,7 +54,11 @@ import numpy as np
 from fremen.carmen import LaserRecord, OdomRecord, read_log
 from fremen.localisation.common import compose
 from nodes.experiments.carmen import synthesise_odometry
+from nodes.recording.archive import ROBOT_TIME
+from nodes.recording.session import write_session
 from nodes.runtime import keys, messages
+from nodes.runtime.node import encoding_for
+from nodes.runtime.robot import load_robot
 
 FRONT_LASERS = frozenset({"FLASER", "ROBOTLASER1", "RAWLASER1"})
 OdometrySource = Literal["auto", "log", "synthetic"]
@@ -185,14 +190,15 @@ def import_carmen(
     storage: Storage = "sqlite3",
     overwrite: bool = False,
 ) -> ImportSummary:
-    """Convert a CARMEN log into a ROS 2 bag directory at ``out`` (see the module notes).
+    """Convert a CARMEN log into a ROS 2 bag directory at ``out`` (see the module notes),
+    or, when ``out`` ends in ``.rrd``, into the recorder's ``.rrd`` form (raw messages on
+    the same keys, on the ``robot_time`` timeline at the log's times, with decoded views),
+    which ``fremen-nav replay`` plays.
 
     Raises:
         FileExistsError: ``out`` exists and ``overwrite`` is False.
         ValueError: the log holds no front laser message.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
     log = read_log(log_path)
     lasers = [r for r in log.lasers if r.kind in FRONT_LASERS]
     summary = ImportSummary(str(out), skipped_lines=log.stats.n_skipped)
@@ -258,8 +264,6 @@ def import_carmen(
         if not overwrite:
             raise FileExistsError(f"{out_path} exists (use --force to replace it)")
         shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    store = messages.typestore()
     # Everything goes in time order; at equal stamps odometry precedes the scan, so a
     # replay gives a consumer the scan's odometry first.
     events: list[tuple[float, int, int]] = []  # (t, order, index)
@@ -267,27 +271,37 @@ def import_carmen(
     events += [(float(t_scan[i]), 1, i) for i in with_gt]
     events += [(float(t), 2, i) for i, t in enumerate(t_scan)]
     events.sort()
-    with Writer(out_path, version=8, storage_plugin=plugin) as w:
-        conns = {
-            0: w.add_connection(bag_topic(keys.ODOM, ns), keys.ODOM.msgtype, typestore=store),
-            1: w.add_connection(bag_topic(keys.GROUND_TRUTH, ns), keys.GROUND_TRUTH.msgtype,
-                                typestore=store),
-            2: w.add_connection(bag_topic(keys.SCAN, ns), keys.SCAN.msgtype, typestore=store),
-        }
+    topics = {0: keys.ODOM, 1: keys.GROUND_TRUTH, 2: keys.SCAN}
+
+    def stream() -> Iterator[tuple[keys.Topic, float, bytes]]:
         for t, kind, i in events:
             if kind == 0:
                 msg = odom_msg(t, odo_p[i], odo_v[i], odo_w[i])
-                typ = keys.ODOM.msgtype
                 summary.odometry += 1
             elif kind == 1:
                 msg = pose_stamped_msg(t, gt[i])
-                typ = keys.GROUND_TRUTH.msgtype
                 summary.ground_truth += 1
             else:
                 msg = scan_msg(lasers[i], t, max_range_m)
-                typ = keys.SCAN.msgtype
                 summary.scans += 1
-            w.write(conns[kind], int(round(t * 1e9)), messages.encode(msg, typ))
+            yield topics[kind], t, messages.encode(msg, topics[kind].msgtype)
+
+    if out_path.suffix == ".rrd":
+        write_session(out_path, ((tp.key(ns), str(encoding_for(tp.msgtype)), payload, t)
+                                 for tp, t, payload in stream()),
+                      namespace=ns, timeline=ROBOT_TIME, source=f"carmen:{Path(log_path).name}",
+                      laser_mount=load_robot().laser.mount,
+                      centre_xy=(float(np.mean(gt[:, 0])), float(np.mean(gt[:, 1]))))
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        store = messages.typestore()
+        with Writer(out_path, version=8, storage_plugin=plugin) as w:
+            conns = {tp.suffix: w.add_connection(bag_topic(tp, ns), tp.msgtype, typestore=store)
+                     for tp in topics.values()}
+            for tp, t, payload in stream():
+                w.write(conns[tp.suffix], int(round(t * 1e9)), payload)
     summary.duration_s = float(t_scan[-1] - t_scan[0]) if t_scan.size else 0.0
     return summary
 

@@ -1,0 +1,3 @@
+"""Sessions in rerun: the raw messages of a session in an ``.rrd`` (:mod:`.archive`),
+their decoded views (:mod:`.views`), the viewer layout (:mod:`.blueprint`) and the
+recorder's pipeline that ties them together (:mod:`.session`)."""
