@@ -100,6 +100,9 @@ class ArchiveWriter:
                      ("source", source)):
             meta.with_component_from_data(f"raw:{k}", v)
         rec.log(RAW_ROOT, meta, static=True)
+        # Columns bypass the batcher that holds logged rows; flushing puts the metadata
+        # first in the file, so that a truncated file still says what it is.
+        rec.flush()
 
     def add(self, msg: RawMessage) -> None:
         self._pending[msg.key].append(msg)
@@ -114,15 +117,17 @@ class ArchiveWriter:
     def flush(self) -> int:
         """Write what is buffered; returns the number of messages written."""
         n = 0
+        new = [k for k, rows in self._pending.items() if rows and k not in self._known]
+        for key in new:
+            self.rec.log(raw_entity(key), rr.AnyValues().with_component_from_data("raw:key", key),
+                         static=True)
+            self._known.add(key)
+        if new:
+            self.rec.flush()
         for key, rows in self._pending.items():
             if not rows:
                 continue
-            entity = raw_entity(key)
-            if key not in self._known:
-                self.rec.log(entity, rr.AnyValues().with_component_from_data("raw:key", key),
-                             static=True)
-                self._known.add(key)
-            self._send(entity, rows)
+            self._send(raw_entity(key), rows)
             n += len(rows)
         self._pending.clear()
         self.written += n

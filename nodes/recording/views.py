@@ -118,10 +118,13 @@ def pose_array_xyyaw(payload: bytes) -> tuple[float, str, np.ndarray]:
         frame = bytes(body[12:12 + slen]).rstrip(b"\0").decode()
         off = (12 + slen + 3) & ~3
         (n,) = struct.unpack_from("<I", body, off)
-        off = (off + 4 + 7) & ~7
-        if off + n * 56 != len(body) and not (n == 0 and off - 4 <= len(body)):
-            raise ValueError(f"{n} poses do not fit {len(body)} bytes")
-        a = np.frombuffer(body, dtype="<f8", count=n * 7, offset=off).reshape(n, 7)
+        if n == 0:
+            a = np.zeros((0, 7))
+        else:
+            off = (off + 4 + 7) & ~7
+            if off + n * 56 != len(body):
+                raise ValueError(f"{n} poses do not fit {len(body)} bytes")
+            a = np.frombuffer(body, dtype="<f8", count=n * 7, offset=off).reshape(n, 7)
     except (ValueError, struct.error, UnicodeDecodeError) as exc:
         raise messages.MessageError(f"malformed PoseArray payload ({len(payload)} bytes): {exc}") from exc
     qx, qy, qz, qw = a[:, 3], a[:, 4], a[:, 5], a[:, 6]
