@@ -284,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="wait at most this long (s) for subscribers before the first message")
     rp.add_argument("--sync", default=None, help="lockstep on these (not replayed) keys: wait "
                     "for the live node's output wherever the recording has one")
-    rp.add_argument("--sync-timeout", type=float, default=1.0)
+    rp.add_argument("--sync-timeout", type=float, default=0.1,
+                    help="the longest wait for one lockstep message (s)")
     rp.add_argument("--no-clock", action="store_true", help="do not publish {ns}/clock")
     rp.add_argument("--clock-hz", type=float, default=100.0,
                     help="rate of the synthetic clock when the recording has none")

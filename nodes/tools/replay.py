@@ -14,8 +14,10 @@ every ``1 / clock_hz`` of session time, so nodes on ``use_sim_time`` follow the 
 Lockstep (``--sync KEY,...``). A node re-run on a replay at ``--fast`` would fall behind
 and skip inputs that it processed live. With ``--sync robot/pose`` the replay, at every
 point where the recording has a message on that (not replayed) key, waits until the live
-node has published as many on it, up to ``sync_timeout_s``; timeouts are counted. The
-node then sees its inputs in the order and with the gaps it saw live.
+node has caught up with it, up to ``sync_timeout_s`` (timeouts are counted): until it has
+published one stamped at or after the recorded one's header stamp, or, for a type without
+a header, as many messages. A node that skips inputs between two of its outputs (one that
+keeps only the newest scan) can still do so; ``--rate R --sync KEY`` paces those too.
 
 Latched keys (the map, plan, statuses, battery) are also answered to late joiners' queries
 with the last sample replayed, as their live publishers do.
@@ -26,6 +28,7 @@ it publishes to have a subscriber.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter
@@ -70,7 +73,7 @@ class ReplayOptions:
     clock: str = "auto"
     clock_hz: float = 100.0
     sync: tuple[str, ...] = ()
-    sync_timeout_s: float = 1.0
+    sync_timeout_s: float = 0.1
 
     def __post_init__(self) -> None:
         if not self.fast and not (self.rate > 0 and self.rate < float("inf")):
@@ -83,13 +86,32 @@ class ReplayOptions:
 
 @dataclass(frozen=True)
 class Event:
-    """One step of a replay: publish ``payload`` on ``key`` (``sync``: wait for it live)."""
+    """One step of a replay: publish ``payload`` on ``key``; or, with ``sync``, wait for
+    the live node's message on ``key`` (stamped at or after ``sync_stamp_s``, if known)."""
 
     t_s: float
     key: str
     encoding: str
     payload: bytes
     sync: bool = False
+    sync_stamp_s: float | None = None
+
+
+def header_stamp(encoding: str, payload: bytes) -> float | None:
+    """The header stamp of a little-endian CDR message whose type (the encoding's schema)
+    starts with a std_msgs/Header; None otherwise."""
+    schema = encoding.split(";", 1)[1] if ";" in encoding else None
+    try:
+        fields = messages.typestore().fielddefs[schema][1] if schema else []
+    except KeyError:
+        return None
+    if not fields or fields[0][1][1] != "std_msgs/msg/Header":
+        return None
+    if len(payload) < 12 or payload[1] != 1:
+        return None
+    sec = int.from_bytes(payload[4:8], "little", signed=True)
+    nsec = int.from_bytes(payload[8:12], "little")
+    return sec + nsec * 1e-9
 
 
 def resolve_keys(names: Sequence[str], namespace: str, available: Sequence[str]) -> tuple[str, ...]:
@@ -118,7 +140,8 @@ def resolve_keys(names: Sequence[str], namespace: str, available: Sequence[str])
 def schedule(archive: Archive, opts: ReplayOptions) -> list[Event]:
     """The replay's events in order, with each message's session time (pure).
 
-    Messages that arrived before the session had a clock are placed at its start.
+    Messages that arrived before the session had a clock keep their lead on its first
+    tick in wall time (the recorder's arrival times), or are placed at its start.
     """
     ns = archive.namespace
     clock_key = keys.CLOCK.key(ns)
@@ -135,19 +158,34 @@ def schedule(archive: Archive, opts: ReplayOptions) -> list[Event]:
         chosen.add(clock_key)
     times = [m.t_s for m in archive.messages if m.t_s is not None]
     t0 = min(times) if times else 0.0
+    lead = _lead_in(archive)
     events: list[Event] = []
-    last_t = t0
+    last_t: float | None = None
     for m in archive.messages:
-        t = m.t_s if m.t_s is not None else t0
-        t = max(t, last_t)  # the order of arrival is kept even if a clock stepped back
+        t = m.t_s if m.t_s is not None else t0 - lead.get(m.seq, 0.0)
+        if last_t is not None:
+            t = max(t, last_t)  # the order of arrival is kept even if a clock stepped back
         last_t = t
         if m.key in chosen:
             events.append(Event(t, m.key, m.encoding, m.payload))
         elif m.key in syncs:
-            events.append(Event(t, m.key, m.encoding, b"", sync=True))
+            events.append(Event(t, m.key, m.encoding, b"", sync=True,
+                                sync_stamp_s=header_stamp(m.encoding, m.payload)))
     if opts.clock == "auto" and not recorded_clock and events:
         events = _with_synthetic_clock(events, clock_key, 1.0 / opts.clock_hz)
     return events
+
+
+def _lead_in(archive: Archive, max_lead_s: float = 30.0) -> dict[int, float]:
+    """How long before the first clocked message each unclocked one arrived (wall s, by
+    ``seq``): a live session's latched map may come seconds before the clock starts, and
+    a node needs that time to take it in."""
+    first = next((m for m in archive.messages if m.t_s is not None), None)
+    if first is None or first.recv_wall_s is None:
+        return {}
+    return {m.seq: min(max(first.recv_wall_s - m.recv_wall_s, 0.0), max_lead_s)
+            for m in archive.messages
+            if m.t_s is None and m.recv_wall_s is not None and m.seq < first.seq}
 
 
 def _with_synthetic_clock(events: list[Event], clock_key: str, step_s: float) -> list[Event]:
@@ -205,6 +243,7 @@ class Player:
         self._stop = threading.Event()
         self._cond = threading.Condition()
         self._live: Counter[str] = Counter()
+        self._live_stamp: dict[str, float] = {}
         self._last: dict[str, tuple[bytes, str]] = {}
         self._last_lock = threading.Lock()
         self._declared: list[Any] = []
@@ -230,9 +269,12 @@ class Player:
         return answer
 
     def _on_live(self, key: str) -> Callable[[Any], None]:
-        def on_sample(_sample: Any) -> None:
+        def on_sample(sample: Any) -> None:
+            stamp = header_stamp(str(sample.encoding), sample.payload.to_bytes())
             with self._cond:
                 self._live[key] += 1
+                if stamp is not None:
+                    self._live_stamp[key] = max(stamp, self._live_stamp.get(key, stamp))
                 self._cond.notify_all()
         return on_sample
 
@@ -270,7 +312,7 @@ class Player:
             if e.sync:
                 wanted[e.key] += 1
                 res.sync_waits += 1
-                if not self._wait_live(e.key, wanted[e.key]):
+                if not self._wait_live(e.key, wanted[e.key], e.sync_stamp_s):
                     res.sync_timeouts += 1
                 continue
             if not self.opts.fast:
@@ -290,14 +332,21 @@ class Player:
         res.wall_s = time.monotonic() - wall0
         return res
 
-    def _wait_live(self, key: str, n: int) -> bool:
+    def _wait_live(self, key: str, n: int, stamp: float | None) -> bool:
         deadline = time.monotonic() + self.opts.sync_timeout_s
+
+        def caught_up() -> bool:
+            # As many outputs as the recording, or one for the same input (a node whose
+            # outputs are rate-limited may publish on another input than it did live).
+            return self._live[key] >= n or (
+                stamp is not None and self._live_stamp.get(key, -math.inf) >= stamp - 1e-6)
+
         with self._cond:
-            while self._live[key] < n and not self._stop.is_set():
+            while not caught_up() and not self._stop.is_set():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     # Count it as seen, so a node that skipped one output costs one wait.
-                    self._live[key] = n
+                    self._live[key] = max(self._live[key], n)
                     return False
                 self._cond.wait(left)
         return True
