@@ -12,6 +12,7 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
 from fremen.storage import StorageError, atomic_write_bytes
 from nodes.runtime import registry
@@ -51,7 +52,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     stack = load_stack(args.config)
     setup_logging(stack.log_level)
     cfg = stack.node_config("recorder", RecorderNodeConfig)
-    changes: dict[str, object] = {}
+    changes: dict[str, Any] = {}
     if args.rrd is not None:
         changes["rrd_path"] = args.rrd or None
     if args.viewer is not None:
@@ -71,9 +72,13 @@ def _key_list(text: str | None) -> tuple[str, ...] | None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    import os
     import signal
 
-    from nodes.tools.replay import Player, ReplayOptions, run_replay
+    # rerun's reader warns on stderr about a truncated file; the replay says so itself.
+    os.environ.setdefault("RUST_LOG", "error")
+    from nodes.recording.playback import Player, ReplayOptions
+    from nodes.tools.replay import run_replay
 
     opts = ReplayOptions(keys=_key_list(args.keys), exclude=_key_list(args.exclude) or (),
                          rate=args.rate, fast=args.fast, start_delay_s=args.start_delay,
@@ -186,6 +191,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from nodes.bench import planner as bench_planner
 
         return bench_planner.main(args.map, args.json, quick=args.quick)
+    if args.what == "recorder":
+        from nodes.bench import recorder as bench_recorder
+
+        return bench_recorder.main(args.json, quick=args.quick)
     if args.what in ("localiser", "mapper"):
         from nodes.bench import localiser as bench_localiser
 
@@ -331,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(func=cmd_map_info)
 
     bench = sub.add_parser("bench", help="performance figures (a table and JSON)")
-    bench.add_argument("what", choices=["fremen", "sim", "localiser", "mapper", "planner"])
+    bench.add_argument("what", choices=["fremen", "sim", "localiser", "mapper", "planner",
+                                        "recorder"])
     bench.add_argument("--map", default=None, help="planner: a ROS map_server YAML to use")
     bench.add_argument("--json", default=None)
     bench.add_argument("--quick", action="store_true", help="smaller set-up, for smoke tests")

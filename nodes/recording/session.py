@@ -26,6 +26,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import rerun as rr
 
 from nodes.recording.archive import (
@@ -94,6 +95,8 @@ class SessionRecorder:
         self.counts: dict[str, KeyCounts] = collections.defaultdict(KeyCounts)
         self.maps_skipped = 0
         self.view_errors: Counter[str] = Counter()
+        self._series: dict[str, tuple[list[float], list[float]]] = {}
+        self._series_lock = threading.Lock()
         self.rec.set_log_tick_enabled(False)
 
     # ------------------------------------------------------------------ intake
@@ -155,6 +158,7 @@ class SessionRecorder:
                         self._maps.append(m)
                     continue
                 self._log_views(m, self.views.convert(m.key, m.encoding, m.payload, m.t_s))
+        self._flush_series()
         return len(batch)
 
     def step_maps(self) -> int:
@@ -167,10 +171,18 @@ class SessionRecorder:
                 m = self._maps.popleft()
             if self.views is not None:
                 self._log_views(m, self.views.convert(m.key, m.encoding, m.payload, m.t_s))
+            self._flush_series()
             n += 1
 
     def _log_views(self, m: RawMessage, views: Sequence[View]) -> None:
         for v in views:
+            if v.value is not None and v.t_s is not None:
+                with self._series_lock:
+                    times, values = self._series.setdefault(v.entity, ([], []))
+                    times.append(v.t_s)
+                    values.append(v.value)
+                self.counts[m.key].views += 1
+                continue
             try:
                 if v.t_s is None:
                     self.rec.log(v.entity, *v.archetypes, static=True)
@@ -181,6 +193,20 @@ class SessionRecorder:
                 self.view_errors[type(exc).__name__] += 1
                 continue
             self.counts[m.key].views += 1
+
+    def _flush_series(self) -> None:
+        """Write the buffered scalars, one column chunk per time series."""
+        with self._series_lock:
+            series, self._series = self._series, {}
+        for entity, (times, values) in series.items():
+            try:
+                self.rec.send_columns(
+                    entity,
+                    indexes=[rr.TimeColumn(self.timeline, timestamp=np.array(
+                        [round(t * 1e9) for t in times], np.int64).astype("datetime64[ns]"))],
+                    columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
+            except Exception as exc:  # as for the other views: count, go on
+                self.view_errors[type(exc).__name__] += 1
 
     # ------------------------------------------------------------------ summary
     def stats(self) -> dict[str, dict[str, int]]:

@@ -3,7 +3,7 @@
 A robot drives a circle of 3 m radius; the messages are what the stack would publish,
 at the demo's rates per simulated second: ``clock`` and ``ground_truth`` 20 Hz, ``odom``
 50 Hz, ``scan`` 10 Hz (1081 beams), ``pose`` and ``cmd_vel`` 10 Hz, ``particles`` 1 Hz
-(2000 poses), ``battery`` 1 Hz, ``nav/status`` 1 Hz, ``rosout`` 0.5 Hz, ``plan`` 0.2 Hz,
+(500 poses: the localiser's minimum, where it stays when tracking), ``battery`` 1 Hz, ``nav/status`` 1 Hz, ``rosout`` 0.5 Hz, ``plan`` 0.2 Hz,
 and one ``map`` (200 × 200 cells) at the start. Payloads are valid CDR of each key's type.
 """
 
@@ -47,7 +47,7 @@ def _odom(t: float, pose: np.ndarray, v: float, w: float) -> object:
 
 
 def session(duration_s: float, t0_s: float = 1_457_330_400.0, seed: int = 0,
-            particles: int = 2000, map_shape: tuple[int, int] = (200, 200)) -> Iterator[Message]:
+            particles: int = 500, map_shape: tuple[int, int] = (200, 200)) -> Iterator[Message]:
     """The session's messages in time order (see the module notes)."""
     m = messages
     rng = np.random.default_rng(seed)

@@ -11,8 +11,8 @@ Entities (frame ``map``, metres, z up; the map lies at z = 0):
 * ``world/map`` (GridMap, RViz map colours: white free, black occupied, green-blue
   unknown) and ``world/patrol_map`` (GridMap, RGBA: occupied orange, free faintly cyan,
   unknown transparent), both with 1 cell = resolution metres at the map's origin;
-* ``world/robot/pose/{position,heading,covariance}`` (the 2σ ellipse of x, y),
-  ``world/robot/ground_truth/{position,heading}``, ``world/robot/particles``,
+* ``world/robot/pose`` (a point, an arrow along the heading and the 2σ ellipse of x, y),
+  ``world/robot/ground_truth``, ``world/robot/particles``,
   ``world/robot/scan`` (the scan's returns in the map frame), ``world/robot/plan``,
   ``world/robot/goal``, ``world/robot/initialpose``;
 * scalars: ``speed/cmd_vel/{v,w}``, ``speed/odom/{v,w}`` (m/s, rad/s),
@@ -51,6 +51,12 @@ PARTICLE_COLOUR = (255, 170, 0)
 PLAN_COLOUR = (170, 60, 220)
 GOAL_COLOUR = (255, 0, 170)
 Z_MAP, Z_PATROL, Z_ROBOT = 0.0, 0.005, 0.02
+
+
+def _rgba(rgb: tuple[int, int, int]) -> np.ndarray:
+    """A colour packed as rerun's 0xRRGGBBAA, which it takes without converting."""
+    r, g, b = rgb
+    return np.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], np.uint32)
 
 #: Keys whose views take milliseconds (a map is 10⁵-10⁶ cells): the recorder converts
 #: them on a worker of their own.
@@ -93,11 +99,13 @@ class ViewConfig:
 
 @dataclass(frozen=True)
 class View:
-    """Archetypes for one entity, at ``t_s`` on the session timeline (None: static)."""
+    """Archetypes for one entity, at ``t_s`` on the session timeline (None: static); or,
+    with ``value``, one scalar of a time series (the recorder writes those in columns)."""
 
     entity: str
     archetypes: tuple[Any, ...]
     t_s: float | None
+    value: float | None = None
 
 
 # ---------------------------------------------------------------------- fast decoders
@@ -171,19 +179,21 @@ def covariance_ellipse(xy: tuple[float, float], cov_xy: np.ndarray, sigmas: floa
     return np.asarray(xy, dtype=np.float64) + unit @ vecs.T
 
 
-def pose_views(base: str, t: float, pose: Pose, colour: tuple[int, int, int],
-               radius_m: float = 0.06) -> list[View]:
+def pose_archetypes(pose: Pose, colour: tuple[int, int, int], radius_m: float = 0.06) -> tuple[Any, ...]:
+    """A point at the position and an arrow along the heading."""
     x, y, yaw = pose
-    return [
-        View(f"{base}/position", (rr.Points3D([[x, y, Z_ROBOT]], radii=radius_m, colors=[colour]),), t),
-        View(f"{base}/heading", (rr.Arrows3D(origins=[[x, y, Z_ROBOT]],
-                                             vectors=[[0.4 * math.cos(yaw), 0.4 * math.sin(yaw), 0.0]],
-                                             colors=[colour], radii=0.015),), t),
-    ]
+    return (rr.Points3D([[x, y, Z_ROBOT]], radii=radius_m, colors=_rgba(colour)),
+            rr.Arrows3D(origins=[[x, y, Z_ROBOT]], vectors=[[0.4 * math.cos(yaw), 0.4 * math.sin(yaw), 0.0]],
+                        colors=_rgba(colour), radii=0.015))
+
+
+def pose_views(entity: str, t: float, pose: Pose, colour: tuple[int, int, int],
+               radius_m: float = 0.06) -> list[View]:
+    return [View(entity, pose_archetypes(pose, colour, radius_m), t)]
 
 
 def scalar(entity: str, t: float, value: float) -> View:
-    return View(entity, (rr.Scalars([float(value)]),), t)
+    return View(entity, (), t, float(value))
 
 
 def text(entity: str, t: float, line: str, level: str = "INFO") -> View:
@@ -304,7 +314,7 @@ class Views:
         ang = laser[2] + a
         xy = np.column_stack([laser[0] + r[keep] * np.cos(ang), laser[1] + r[keep] * np.sin(ang)])
         return [View("world/robot/scan", (rr.Points3D(_xyz(xy, Z_ROBOT), radii=0.025,
-                                                      colors=[SCAN_COLOUR]),), t)]
+                                                      colors=_rgba(SCAN_COLOUR)),), t)]
 
     def _odom(self, msg: Any, _s: str, st: float | None) -> list[View]:
         s = odom_sample(msg)
@@ -354,13 +364,14 @@ class Views:
         if isinstance(o, OdomSample):
             self._map_from_odom = (t, compose(pose, relative(o.pose, np.zeros(3))))
         cov = np.asarray(msg.pose.covariance, dtype=np.float64).reshape(6, 6)
-        out = pose_views("world/robot/pose", t, (float(pose[0]), float(pose[1]), float(pose[2])), POSE_COLOUR)
+        arch = pose_archetypes((float(pose[0]), float(pose[1]), float(pose[2])), POSE_COLOUR)
+        out = []
         if np.all(np.isfinite(cov)):
             ring = covariance_ellipse((pose[0], pose[1]), cov[:2, :2])
-            out.append(View("world/robot/pose/covariance", (rr.LineStrips3D(
-                [_xyz(ring, Z_ROBOT)], colors=[POSE_COLOUR], radii=0.01),), t))
+            arch += (rr.LineStrips3D([_xyz(ring, Z_ROBOT)], colors=_rgba(POSE_COLOUR), radii=0.01),)
             out.append(scalar("localisation/covariance_trace_m2", t, cov[0, 0] + cov[1, 1]))
             out.append(scalar("localisation/yaw_std_rad", t, math.sqrt(max(cov[5, 5], 0.0))))
+        out.append(View("world/robot/pose", arch, t))
         truth = self.truth_at(t)
         if truth is not None:
             out.append(scalar("localisation/error_m", t, float(np.hypot(*(pose[:2] - truth[:2])))))
@@ -409,7 +420,7 @@ class Views:
         if len(xyy) > self.cfg.particles_max:
             xyy = xyy[np.linspace(0, len(xyy) - 1, self.cfg.particles_max).astype(int)]
         return [View("world/robot/particles", (rr.Points3D(_xyz(xyy[:, :2], Z_ROBOT), radii=0.015,
-                                                           colors=[PARTICLE_COLOUR]),), t)]
+                                                           colors=_rgba(PARTICLE_COLOUR)),), t)]
 
     def _map(self, msg: Any, suffix: str, st: float | None) -> list[View]:
         t = self._stamp(msg, st)
@@ -433,7 +444,7 @@ class Views:
             return []
         xy = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses], dtype=np.float64)
         strips = [_xyz(xy, Z_ROBOT)] if len(xy) >= 2 else []
-        return [View("world/robot/plan", (rr.LineStrips3D(strips, colors=[PLAN_COLOUR], radii=0.02),), t)]
+        return [View("world/robot/plan", (rr.LineStrips3D(strips, colors=_rgba(PLAN_COLOUR), radii=0.02),), t)]
 
     def _nav_status(self, msg: Any, _s: str, st: float | None) -> list[View]:
         t = self._stamp(msg, st)

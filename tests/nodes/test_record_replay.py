@@ -20,10 +20,10 @@ import zenoh
 from nodes.recorder import RecorderNode, RecorderNodeConfig
 from nodes.recording import synthetic
 from nodes.recording.archive import read_archive
+from nodes.recording.playback import Player, ReplayOptions, schedule
 from nodes.runtime import keys
 from nodes.runtime.config import StackConfig, ZenohConfig
 from nodes.runtime.node import encoding_for, wait_for_nodes, zenoh_config
-from nodes.tools.replay import Player, ReplayOptions, schedule
 from tests.helpers import wait_until
 
 pytestmark = pytest.mark.system

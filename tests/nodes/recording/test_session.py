@@ -68,7 +68,7 @@ def test_a_session_is_recorded_raw_and_drawn(tmp_path: Path) -> None:
     assert all(c["received"] == c["recorded"] and c["dropped"] == 0 for c in stats.values())
     got = entities(path)
     for e in ("/world/map", "/world/robot/scan", "/world/robot/particles", "/world/robot/plan",
-              "/world/robot/pose/covariance", "/world/robot/ground_truth/position",
+              "/world/robot/pose", "/world/robot/ground_truth",
               "/speed/cmd_vel/v", "/speed/odom/v", "/battery/voltage_v", "/localisation/error_m",
               "/log/rosout/localiser", "/log/nav", "/recorder/stats", "/raw/robot/scan"):
         assert e in got, e

@@ -140,12 +140,11 @@ def test_the_localisation_error_is_against_the_ground_truth_at_the_pose_stamp() 
         gt = m.msg_class("geometry_msgs/msg/PoseStamped")(header=m.header(t, "map"), pose=m.pose(x, 0.0, 0.0))
         v.convert(keys.GROUND_TRUTH.key(NS), enc(keys.GROUND_TRUTH), encoded(keys.GROUND_TRUTH, gt), t)
     out = v.convert(keys.POSE.key(NS), enc(keys.POSE), encoded(keys.POSE, pose_msg(10.05, 1.5, 0.3, 0.0, 0.04)), 10.1)
-    scalars = {w.entity: components(w.archetypes[0])["Scalars:scalars"][0] for w in out
-               if isinstance(w.archetypes[0], rr.Scalars)}
+    scalars = {w.entity: w.value for w in out if w.value is not None}
     assert math.isclose(scalars["localisation/error_m"], 0.3, rel_tol=1e-9)
     assert math.isclose(scalars["localisation/covariance_trace_m2"], 0.08, rel_tol=1e-9)
-    assert {w.entity for w in out} >= {"world/robot/pose/position", "world/robot/pose/heading",
-                                       "world/robot/pose/covariance"}
+    (pose,) = [w for w in out if w.entity == "world/robot/pose"]
+    assert [type(a) for a in pose.archetypes] == [rr.Points3D, rr.Arrows3D, rr.LineStrips3D]
 
 
 def test_bad_payloads_wrong_types_and_foreign_keys_are_counted_not_raised() -> None:

@@ -20,9 +20,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from nodes.cli import main
 from nodes.recording.archive import read_archive
+from nodes.recording.playback import ReplayOptions, schedule
 from nodes.runtime import keys, messages
 from nodes.tools.rosbag import BagError, import_rosbag, parse_mapping
-from nodes.tools.replay import ReplayOptions, schedule
 
 N = 20
 
