@@ -79,3 +79,7 @@ nodes:
     still_time_s: 2.0                   # §III-B: send the map once the robot stands still
     align: true                         # local scan-to-map alignment of small pose noise
     integrate: true
+
+  recorder:                             # everything on robot/** into rerun: raw bytes + views
+    rrd_path: out/sim_nav.rrd           # rerun out/sim_nav.rrd; fremen-nav replay out/sim_nav.rrd
+    viewer: none                        # serve | spawn | auto: a live viewer too

@@ -136,7 +136,9 @@ class RecorderNode(Node):
         else:
             self.rec.flush()
             self.rec.disconnect()
-        self.log.info("recorder stopped:\n%s", summary)
+        stats = self.core.stats().values()
+        self.log.info("recorder stopped: %d messages recorded, %d dropped",
+                      sum(c["recorded"] for c in stats), sum(c["dropped"] for c in stats))
         print(summary, flush=True)
 
 
