@@ -139,3 +139,38 @@ def test_schedule_keeps_order_times_and_adds_a_clock_when_there_is_none(tmp_path
     assert {e.key for e in only_scan} == {f"{NS}/scan"}
     with pytest.raises(ValueError, match="not in the recording: lidar"):
         schedule(a, ReplayOptions(keys=("lidar",)))
+
+
+def test_the_replay_command_opens_a_router_with_listen(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from nodes.recording.archive import RawMessage, write_archive
+    from nodes.runtime.node import free_tcp_port
+    from tests.helpers import REPO
+
+    enc = str(encoding_for(keys.ODOM.msgtype))
+    msgs = [RawMessage(i, f"{NS}/odom", enc, bytes([i % 256]) * (i + 1), 50.0 + 0.01 * i)
+            for i in range(300)]
+    path = tmp_path / "l.rrd"
+    write_archive(path, msgs, namespace=NS, timeline="sim_time", source="test")
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "replay", str(path), "--listen",
+                             endpoint, "--fast", "--start-delay", "30", "--keys", "odom"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
+        capture = Capture(session, f"{NS}/**")
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        wait_until(lambda: len(capture.items) >= 600, what="the replayed messages")
+        capture.sub.undeclare()
+        session.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert [h for k, _e, h in capture.items if k == f"{NS}/odom"] == [sha(m.payload) for m in msgs]
+    # The recording has no clock: a synthetic one at 100 Hz of session time goes with it.
+    assert sum(k == keys.CLOCK.key(NS) for k, _e, _h in capture.items) == 300
+    assert "replayed 600 messages on 2 keys" in out and "no subscriber" not in out

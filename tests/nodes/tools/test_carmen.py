@@ -96,3 +96,19 @@ def test_experiment_carmen_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
     figures = {f["name"]: f for f in json.loads(out.read_text())["figures"]}
     assert figures["localiser position RMSE"]["value"] < 0.3
+
+
+def test_an_rrd_output_holds_the_same_messages_as_the_bag(tmp_path: Path) -> None:
+    from nodes.recording.archive import read_archive
+    from nodes.runtime import messages
+
+    log = small_log(tmp_path / "tiny.log.gz")
+    import_carmen(log, tmp_path / "bag", ns="r")
+    s = import_carmen(log, tmp_path / "tiny.rrd", ns="r")
+    assert (s.scans, s.ground_truth, s.odometry) == (5, 5, 5)
+    a = read_archive(tmp_path / "tiny.rrd")
+    assert a.namespace == "r" and a.timeline == "robot_time" and a.source == "carmen:tiny.log.gz"
+    bag = [(k, t, messages.encode(m, m.__msgtype__)) for k, t, m in read_bag(tmp_path / "bag")]
+    rrd = [(m.key, m.t_s, m.payload) for m in a.messages]
+    assert [(k, p) for k, _, p in rrd] == [(k, p) for k, _, p in bag]
+    assert [t for _, t, _ in rrd] == pytest.approx([t for _, t, _ in bag])
