@@ -15,9 +15,10 @@ Lockstep (``--sync KEY,...``). A node re-run on a replay at ``--fast`` would fal
 and skip inputs that it processed live. With ``--sync robot/pose`` the replay, at every
 point where the recording has a message on that (not replayed) key, waits until the live
 node has caught up with it, up to ``sync_timeout_s`` (timeouts are counted): until it has
-published one stamped at or after the recorded one's header stamp, or, for a type without
-a header, as many messages. A node that skips inputs between two of its outputs (one that
-keeps only the newest scan) can still do so; ``--rate R --sync KEY`` paces those too.
+published as many on it, or one stamped at or after the recorded one's header stamp (a
+node whose outputs are rate-limited may publish on another input than it did live). A
+node that skips inputs between two of its outputs (one that keeps only the newest scan)
+can still do so; ``--rate R --sync KEY`` paces those too.
 
 Latched keys (the map, plan, statuses, battery) are also answered to late joiners' queries
 with the last sample replayed, as their live publishers do.
