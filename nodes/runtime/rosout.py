@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -82,8 +83,6 @@ class RosoutHandler(logging.Handler):
             self._cond.notify()
 
     def _run(self) -> None:
-        import time
-
         log_cls = messages.msg_class("rcl_interfaces/msg/Log")
         last = time.monotonic()
         while True:
