@@ -67,6 +67,12 @@ def default_mcl() -> MclConfig:
     prior for good wheel odometry: α3 = 0.01, a translation error of 10 % (1σ) of each
     increment, since along 8 m of featureless corridor every bit of translation noise
     walks the estimate away unchecked (α3 = 0.05 let it wander 0.3 m there).
+    Beams that fit the map for hardly any particle (fewer than one in ten) are skipped
+    while the filter tracks (nav2's beam skipping): a door or cupboard the prediction has
+    open but the laser finds shut would otherwise line up with the frame beside it at a
+    pose 0.3 m off. Not one in three, nav2's default: along a featureless corridor the few
+    beams that see a doorway fit only the particles that are right, and are the ones that
+    hold the estimate.
     Random particles are injected only when the likelihood drops by more than
     ``recovery_threshold``: injecting at every dip kept KLD sampling at its 10 000-particle
     maximum, too slow to use every scan at a 10× real-time factor (and skipped scans cost
@@ -83,7 +89,8 @@ def default_mcl() -> MclConfig:
         global_particles=100000,
         motion=OdometryMotionConfig(0.05, 0.05, 0.01, 0.05),
         sensor=SensorModelConfig(sigma_hit_m=0.2, max_beams=30, combine="product",
-                                 product_exponent=0.1),
+                                 product_exponent=0.1, beam_skip_distance_m=0.3,
+                                 beam_skip_threshold=0.1),
     )
 
 

@@ -282,6 +282,15 @@ class MonteCarloLocaliser:
         return float(1.0 / np.sum(self._weights * self._weights))
 
     @property
+    def recovering(self) -> bool:
+        """Whether Augmented MCL is injecting random particles (the likelihood has
+        dropped by more than ``recovery_threshold``): the filter may be lost."""
+        cfg = self.config
+        if not (cfg.recovery_alpha_slow > 0 and cfg.recovery_alpha_fast > 0 and self._w_slow > 0):
+            return False
+        return 1.0 - self._w_fast / self._w_slow > cfg.recovery_threshold
+
+    @property
     def recovery_rates(self) -> tuple[float, float]:
         """(w_slow, w_fast), Augmented MCL's long- and short-term likelihood averages."""
         return self._w_slow, self._w_fast
@@ -407,7 +416,8 @@ class MonteCarloLocaliser:
 
     def correct(self, scan: LaserScan) -> bool:
         """Weight the particles by the scan. Returns False if the scan has no usable beam."""
-        scored = self._sensor.log_likelihood(self._field, self._particles, scan)
+        scored = self._sensor.log_likelihood(self._field, self._particles, scan,
+                                             skip_beams=not self.recovering)
         if scored is None:
             return False
         logp, quality = scored

@@ -71,7 +71,10 @@ class SensorModelConfig:
             particles is left out (it hit something the map does not have: a door shut
             since the map was predicted, a person), unless more than
             ``beam_skip_error_threshold`` of the beams would be (then the map, not the
-            world, is off, and every beam counts). A skip distance of 0 turns it off.
+            world, is off, and every beam counts). A skip distance of 0 turns it off. The
+            measurement quality that Augmented MCL watches counts every beam, and the
+            filter turns skipping off while it recovers, so that a kidnapping is seen
+            and the particles injected where the robot really is can win.
     """
 
     model: str = "likelihood_field"
@@ -110,12 +113,14 @@ class SensorModel(Protocol):
     """p(z | x, m) for every particle x, given the map's likelihood field m."""
 
     def log_likelihood(
-        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan
+        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan,
+        skip_beams: bool = True,
     ) -> tuple[FloatArray, FloatArray] | None:
         """Per particle, (N,) each: the log-likelihood of ``scan`` up to a constant, and
         the measurement's quality for Augmented MCL's w_slow / w_fast averages (PR
         Table 8.3), a positive likelihood-like number. None if the scan has no usable
-        beam for this model."""
+        beam for this model. ``skip_beams`` allows a model's beam skipping (the filter
+        turns it off while it recovers)."""
         ...
 
 
@@ -218,7 +223,8 @@ class LikelihoodFieldModel:
         return lut
 
     def log_likelihood(
-        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan
+        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan,
+        skip_beams: bool = True,
     ) -> tuple[FloatArray, FloatArray] | None:
         ranges, angles = select_beams(scan, self.config.max_beams, keep_no_return=False)
         if ranges.size == 0:
@@ -240,12 +246,15 @@ class LikelihoodFieldModel:
         d2 = endpoint_d2(field_, ex, ey)
         terms = self._lut(field_, scan.range_max_m)[d2]
         skip = self.config.beam_skip_distance_m
-        if skip > 0:
+        if skip > 0 and skip_beams:
             far2 = (skip / field_.geometry.resolution_m) ** 2
             agree = np.mean(d2 <= far2, axis=0)  # per beam: the share of particles it fits
             keep = agree >= self.config.beam_skip_threshold
             if 0 < keep.sum() and (1.0 - keep.mean()) <= self.config.beam_skip_error_threshold:
-                terms = terms[:, keep]
+                # The quality still counts every beam: a kidnapping must show in it.
+                logp, _ = combine_terms(terms[:, keep], self.config)
+                _, quality = combine_terms(terms, self.config)
+                return logp, quality
         return combine_terms(terms, self.config)
 
 
@@ -258,7 +267,8 @@ class BeamModel:
         self.config = config
 
     def log_likelihood(
-        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan
+        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan,
+        skip_beams: bool = True,
     ) -> tuple[FloatArray, FloatArray] | None:
         ranges, angles = select_beams(scan, self.config.max_beams, keep_no_return=True)
         if ranges.size == 0:

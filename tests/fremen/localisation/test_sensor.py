@@ -47,7 +47,8 @@ class _NearPoint:
         self.sigma_m = config.sigma_hit_m
 
     def log_likelihood(
-        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan
+        self, field_: LikelihoodField, particles: FloatArray, scan: LaserScan,
+        skip_beams: bool = True,
     ) -> tuple[FloatArray, FloatArray] | None:
         d2 = np.sum((particles[:, :2] - TRUE[:2]) ** 2, axis=1)
         logp = -d2 / (2 * self.sigma_m**2)
