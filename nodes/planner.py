@@ -50,8 +50,9 @@ class PlannerNode(Node):
         if cfg.ompl_seed is not None:
             seed_ompl(cfg.ompl_seed)
         try:
-            self.link, self.intake = build(cfg, RobotModel.of(self.robot.footprint,
-                                                              self.robot.limits))
+            self.link, self.intake = build(
+                cfg, RobotModel.of(self.robot.footprint, self.robot.limits),
+                dock_pose=self.robot.dock.pose, dock_tolerance_m=self.robot.dock.tolerance_m)
         except ValueError as exc:
             self.close()
             raise ConfigError(f"{stack.source}: nodes.{name}: {exc}") from None

@@ -105,6 +105,9 @@ class OmplPlannerConfig:
             (the robot's rectangle, per yaw bin).
         time_budget_s: bounds the search for the first solution; optimising planners
             then refine for ``refine_time_s`` (still within the budget).
+        refine_min_restarts: RRTConnect's refinement makes at least this many fresh
+            queries even when ``refine_time_s`` has run out (a loaded CPU then costs
+            time, not route quality); each is still bounded by ``time_budget_s``.
         simplify_time_s: bounds simplification and smoothing.
         cost_weight: a metre through cells of cost ``c`` costs ``1 + cost_weight * c``
             metres.
@@ -125,6 +128,7 @@ class OmplPlannerConfig:
     state_space: StateSpaceType = StateSpaceType.R2
     time_budget_s: float = 1.0
     refine_time_s: float = 0.3
+    refine_min_restarts: int = 0
     simplify_time_s: float = 0.05
     cost_weight: float = 2.0
     cost_sample_spacing_m: float = 0.2
@@ -147,8 +151,8 @@ class OmplPlannerConfig:
             raise ValueError("spacings must be positive")
         if self.yaw_bins < 1:
             raise ValueError("yaw_bins must be >= 1")
-        if self.start_escape_m < 0:
-            raise ValueError("start_escape_m must be >= 0")
+        if self.start_escape_m < 0 or self.refine_min_restarts < 0:
+            raise ValueError("start_escape_m and refine_min_restarts must be >= 0")
 
 
 _LOG_LEVELS = {
@@ -646,10 +650,14 @@ class _OmplProblem:
         ss = self._ss
         best = self._post_process(ss.getSolutionPath())
         best_cost = self.path_cost(best[:, :2].tolist())
+        restarts = 0
         while True:
             left = deadline - time.perf_counter()
             if left <= 1e-3:
-                return best
+                if restarts >= self.config.refine_min_restarts:
+                    return best
+                left = self.config.time_budget_s
+            restarts += 1
             ss.clear()
             ss.setStartAndGoalStates(self._state(start), self._state(goal))
             ss.solve(

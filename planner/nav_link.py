@@ -93,15 +93,18 @@ class PlannerConfig:
     odom_max_age_s: float = 0.5
 
 
-def build(config: PlannerConfig, robot: RobotModel) -> tuple[NavLink, MapIntake]:
-    """The link (with a navigator of the configured plugins) and the map intake.
+def build(config: PlannerConfig, robot: RobotModel, dock_pose: Pose2D | None = None,
+          dock_tolerance_m: float = 0.1) -> tuple[NavLink, MapIntake]:
+    """The link (with a navigator of the configured plugins) and the map intake;
+    ``dock_pose`` (map frame) is the charger's, whose contacts end a docking move.
     Raises ValueError on a configuration the robot cannot have (an inscribed radius
     beyond the inflation radius)."""
     inscribed_radius(config.costmap, robot.radius_m)
     nav = plugins.make_navigator(
         NavigatorConfig(config.recovery, config.progress_required_movement_m,
                         config.progress_time_allowance_s, config.blocked_timeout_s,
-                        straight=config.straight, robot_radius_m=robot.radius_m),
+                        straight=config.straight, robot_radius_m=robot.radius_m,
+                        dock_pose=dock_pose, dock_tolerance_m=dock_tolerance_m),
         config.global_planner, config.controller, robot)
     link = NavLink(nav, NavLinkConfig(config.status_period_s, config.odom_max_age_s))
     return link, MapIntake(config.costmap, robot,

@@ -82,6 +82,7 @@ class NavFailure(enum.Enum):
     NO_PATH = "no_path"
     TIMEOUT = "timeout"
     STUCK = "stuck"
+    NO_CONTACT = "no_contact"
 
 
 _FATAL_ON_MAP = (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED, NavFailure.NO_PATH)
@@ -100,6 +101,10 @@ class NavigatorConfig:
         backup_lookahead_m: a backing-up recovery stops when this far behind is lethal.
         straight: how a straight goal (onto or off the charger) drives.
         robot_radius_m: the base's radius, for the straight move's clearance check.
+        dock_pose: the charger's pose (map frame), if the robot has one: a straight goal
+            within ``dock_tolerance_m`` of it is a move onto the charger, which ends on
+            the contacts' report (:mod:`planner.straight`).
+        dock_tolerance_m: see ``dock_pose``.
     """
 
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
@@ -109,6 +114,8 @@ class NavigatorConfig:
     backup_lookahead_m: float = 0.1
     straight: StraightMoveConfig = field(default_factory=StraightMoveConfig)
     robot_radius_m: float = 0.35
+    dock_pose: Pose2D | None = None
+    dock_tolerance_m: float = 0.1
 
     def __post_init__(self) -> None:
         if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0:
@@ -279,8 +286,12 @@ class Navigator:
     def _drive_straight(self, pose: Pose2D, inp: NavInput) -> tuple[float, float, Plan | None]:
         assert self.goal is not None
         if self._straight is None:
+            dock = self.config.dock_pose
+            onto = dock is not None and math.hypot(
+                self.goal[0] - dock[0], self.goal[1] - dock[1]) <= self.config.dock_tolerance_m
             self._straight = StraightMove(self.config.straight, pose, self.goal,
-                                          self.config.robot_radius_m, inp.now_s)
+                                          self.config.robot_radius_m, inp.now_s,
+                                          onto_charger=onto)
         step = self._straight.step(pose, inp.now_s, inp.scan, inp.docked)
         self.message = step.message
         if step.done:

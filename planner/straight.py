@@ -10,7 +10,12 @@ with the heading and the lateral offset corrected on the way, then a turn on the
 the goal's heading. The live scan guards the way when moving forward (the laser looks
 forward); backing onto the charger, the bumper does. A move that starts off the charger
 ends the moment its contacts report the robot docked, wherever the pose estimate puts
-it: the charger, not the map, says where the dock is to the last centimetre.
+it: the charger, not the map, says where the dock is to the last centimetre. A move onto
+the charger that reaches the line's end by the estimate without contact goes on slowly
+for up to ``contact_search_m`` (the estimate is a few centimetres off along a
+featureless corridor), and fails ``no_contact`` if the charger still says nothing, so
+that the caller tries again rather than counting a robot short of its contacts as
+docked.
 
 Poses are ``(x_m, y_m, yaw_rad)`` in the map frame; time is seconds of the caller's clock.
 """
@@ -47,6 +52,8 @@ class StraightMoveConfig:
         slow_down_m: within this of the goal the speed falls linearly to a third.
         seat_m: after the charger first reports contact, the robot goes on this far
             (slowly) to seat itself, rather than stop on the contacts' very edge.
+        contact_search_m: a move onto the charger goes on this far past the line's end
+            (slowly) looking for contact before it fails ``no_contact``.
     """
 
     speed_mps: float = 0.15
@@ -60,26 +67,31 @@ class StraightMoveConfig:
     timeout_s: float = 30.0
     slow_down_m: float = 0.2
     seat_m: float = 0.04
+    contact_search_m: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "yaw_rate_radps", "position_tolerance_m",
                      "yaw_tolerance_rad", "heading_gain", "max_lateral_error_m", "timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
-        if self.lateral_gain < 0 or self.clearance_m < 0 or self.slow_down_m < 0:
-            raise ValueError("lateral_gain, clearance_m and slow_down_m must be >= 0")
+        if min(self.lateral_gain, self.clearance_m, self.slow_down_m, self.seat_m,
+               self.contact_search_m) < 0:
+            raise ValueError("lateral_gain, clearance_m, slow_down_m, seat_m and "
+                             "contact_search_m must be >= 0")
 
 
 class _Phase(enum.Enum):
     ALIGN = "align"
     DRIVE = "drive"
+    SEARCH = "search"
     TURN = "turn"
     DONE = "done"
 
 
 @dataclass(frozen=True)
 class StraightStep:
-    """One step's command (m/s, rad/s); ``done``; ``failure`` ("" or ``stuck``)."""
+    """One step's command (m/s, rad/s); ``done``; ``failure`` ("", ``stuck`` or
+    ``no_contact``)."""
 
     v_mps: float
     w_radps: float
@@ -100,11 +112,14 @@ class StraightMove:
         start, goal: poses (map frame).
         robot_radius_m: the round base's radius, for the forward clearance check.
         now_s: the time the move starts.
+        onto_charger: the goal is the dock pose: when the move starts off the charger and
+            the base reports its contacts, it ends on contact (see the module).
     """
 
     def __init__(self, config: StraightMoveConfig, start: Pose2D, goal: Pose2D,
-                 robot_radius_m: float, now_s: float) -> None:
+                 robot_radius_m: float, now_s: float, onto_charger: bool = False) -> None:
         self.config = config
+        self.onto_charger = onto_charger
         self.start = start
         self.goal = goal
         self.radius_m = robot_radius_m
@@ -117,6 +132,10 @@ class StraightMove:
         # Reverse when facing away from the goal saves a half turn on the spot.
         self.reverse = abs(_wrap(self.line_yaw - start[2])) > math.pi / 2
         self.phase = _Phase.TURN if self.length_m <= config.position_tolerance_m else _Phase.ALIGN
+
+    def _seeks_contact(self, docked: bool | None) -> bool:
+        return (self.onto_charger and docked is False and self._started_docked is False
+                and self.config.contact_search_m > 0)
 
     def _drive_yaw(self) -> float:
         return _wrap(self.line_yaw + (math.pi if self.reverse else 0.0))
@@ -179,7 +198,7 @@ class StraightMove:
                 return StraightStep(0.0, 0.0, failure="stuck",
                                     message=f"{abs(across):.2f} m off the straight line")
             if remaining <= cfg.position_tolerance_m:
-                self.phase = _Phase.TURN
+                self.phase = _Phase.SEARCH if self._seeks_contact(docked) else _Phase.TURN
             elif self._blocked(pose, remaining, scan):
                 return StraightStep(0.0, 0.0, message="waiting: something is in the way")
             else:
@@ -193,6 +212,15 @@ class StraightMove:
                 w = cfg.heading_gain * _wrap(want - pose[2])
                 w = max(-cfg.yaw_rate_radps, min(cfg.yaw_rate_radps, w))
                 return StraightStep(direction * speed, w, message="driving straight")
+        if self.phase is _Phase.SEARCH:
+            remaining, _ = self._along_and_across(pose)
+            if -remaining >= cfg.contact_search_m:
+                return StraightStep(0.0, 0.0, failure="no_contact",
+                                    message=f"no charger contact {cfg.contact_search_m:.2f} m "
+                                            "past the dock pose")
+            speed = cfg.speed_mps / 3.0
+            return StraightStep(-speed if self.reverse else speed, 0.0,
+                                message="looking for the charger's contacts")
         err = _wrap(self.goal[2] - pose[2])
         if abs(err) <= cfg.yaw_tolerance_rad:
             self.phase = _Phase.DONE

@@ -1,8 +1,9 @@
 """``fremen-nav bench localiser`` and ``fremen-nav bench mapper``: the cores' figures.
 
 The measurements are :mod:`nodes.bench.localiser_cases`'s (medians over repeated runs on
-synthetic office maps); this module picks the set-ups of issue 4, formats the table and
-writes the JSON. Also the table of ``fremen-nav experiment carmen``.
+synthetic office maps); this module picks the set-ups (MCL update cost at two particle
+counts, the likelihood field on two map sizes, one scan insertion), formats the table
+and writes the JSON. Also the table of ``fremen-nav experiment carmen``.
 """
 
 from __future__ import annotations

@@ -65,7 +65,7 @@ def test_arbitrary_can_frames(frame_id, data):
 @pytest.mark.parametrize("field,value", [("ARES", "0"), ("SCAN", "0"), ("AMAX", "99999"),
                                          ("AMIN", "1200"), ("DMAX", "10"), ("AFRT", "-1")])
 def test_a_pp_reply_no_sensor_could_send_is_counted_not_used(field, value):
-    """A PP with no steps or no rotation used to divide by zero on the next scan."""
+    """A PP with no steps or no rotation would divide by zero on the next scan."""
     fields = scip.UST_10LX.pp_fields() | {field: value}
     with pytest.raises(scip.ScipFormatError, match="implausible PP"):
         scip.SensorParams.from_pp(fields)

@@ -104,7 +104,8 @@ def test_likely_closed_door_avoided_when_detour_is_cheap() -> None:
     # RRT*/BIT* converge too slowly with Python callbacks to be tested on this reliably.
     planner = PlannerType.RRT_CONNECT
     start, goal = (1.0, 2.3, 0.0), (9.0, 2.3, 0.0)
-    cfg = OmplPlannerConfig(planner=planner, cost_weight=4.0, refine_time_s=0.4)
+    cfg = OmplPlannerConfig(planner=planner, cost_weight=4.0, refine_time_s=0.4,
+                            refine_min_restarts=12)
     open_door = _plan(OmplPlanner(cfg, costmap=_door_map(0.0)), start, goal)
     likely_closed = _plan(OmplPlanner(cfg, costmap=_door_map(0.6)), start, goal)
     # The cost model, not luck: the detour is cheaper than the door under the objective.

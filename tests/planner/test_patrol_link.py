@@ -112,7 +112,9 @@ def test_estop_cancels_with_its_own_stamp_and_resends_the_goal() -> None:
 
 
 def test_planning_failures_are_the_navigators_planning_failures() -> None:
-    assert PLANNING_FAILURES == {f.value for f in NavFailure} - {NavFailure.STUCK.value}
+    # Stuck and no charger contact are failures of driving, not of planning.
+    assert PLANNING_FAILURES == ({f.value for f in NavFailure}
+                                 - {NavFailure.STUCK.value, NavFailure.NO_CONTACT.value})
 
 
 @settings(max_examples=40, deadline=None)

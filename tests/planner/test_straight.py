@@ -100,3 +100,42 @@ def test_docking_ends_when_the_charger_reports_contact() -> None:
     # Undocking starts on the charger: its contacts do not end the move.
     off = StraightMove(CFG, (0.55, 9.75, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
     assert off.step((0.55, 9.75, 0.0), 0.0, docked=True).v_mps > 0
+
+
+def _dock_with_contact_at(contact_x: float, onto_charger: bool = True,
+                          steps: int = 900) -> tuple[float, list]:
+    """Back from the pre-dock pose onto a charger whose contacts close at ``contact_x``
+    of the estimate (the estimate being off along the corridor)."""
+    move = StraightMove(CFG, (1.15, 9.75, 0.0), (0.55, 9.75, 0.0), 0.35, 0.0,
+                        onto_charger=onto_charger)
+    x, t, trace = 1.15, 0.0, []
+    for _ in range(steps):
+        s = move.step((x, 9.75, 0.0), t, docked=x <= contact_x)
+        trace.append(s)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * DT
+        t += DT
+    return x, trace
+
+
+def test_docking_short_by_the_estimate_looks_on_for_the_contacts() -> None:
+    # The estimate is 12 cm behind the truth: it reaches the dock pose while the robot
+    # is still short of the contacts, and goes on slowly until they close.
+    x, trace = _dock_with_contact_at(0.55 - 0.12)
+    assert trace[-1].done and "charger reports contact" in trace[-1].message
+    assert 0.55 - 0.12 - CFG.seat_m - 0.02 <= x <= 0.55 - 0.12
+    assert any("looking for the charger" in s.message for s in trace)
+
+
+def test_docking_without_any_contact_fails_rather_than_counting_as_docked() -> None:
+    x, trace = _dock_with_contact_at(-10.0)
+    assert trace[-1].failure == "no_contact" and not trace[-1].done
+    assert 0.55 - CFG.contact_search_m - 0.02 <= x <= 0.55 - CFG.contact_search_m + 0.02
+
+
+def test_a_straight_move_elsewhere_arrives_without_contacts() -> None:
+    # Not the charger (an undock after a failed docking starts off it, too): arrival by
+    # the estimate ends the move, contacts or not.
+    x, trace = _dock_with_contact_at(-10.0, onto_charger=False)
+    assert trace[-1].done and abs(x - 0.55) <= CFG.position_tolerance_m + 0.01

@@ -9,7 +9,8 @@ uint8 CANCELLED = 6
 std_msgs/Header header
 string goal_id
 uint8 state
-# Typed failure when state is FAILED: start_occupied, goal_occupied, no_path, timeout, stuck.
+# Typed failure when state is FAILED: start_occupied, goal_occupied, no_path, timeout, stuck,
+# no_contact (a move onto the charger found no contact).
 string failure
 uint32 recoveries
 string message

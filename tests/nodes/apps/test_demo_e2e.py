@@ -1,8 +1,8 @@
 """End to end: the demo's live loop, short, asserted at the targets.
 
 Every node its own process through the real driver, CAN and SCIP path, one simulated day:
-patrols at 10:00 and 15:00 and, the next morning, at 07:00; the 15:00 patrol's map is built
-at a localiser pose knocked by 0.5 m and 10°. Asserted at the demo's own thresholds except
+patrols at 10:00, 15:00 and 19:00 and, the next morning, at 07:00; the 15:00 patrol's map
+is built at a localiser pose knocked by 0.5 m and 10°. Asserted at the demo's own thresholds except
 where a one-day run cannot reach them, as noted:
 
 * the prediction target: a day does not show the weekly rhythm nor, with the 1.5×-span
@@ -31,19 +31,19 @@ def test_the_live_loop_for_a_day(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.run(
         [sys.executable, "-m", "nodes.cli", "demo", "--out", str(out), "--days", "1",
-         "--patrols-per-day", "3", "--inject-failure", "2"],
+         "--patrols-per-day", "4", "--inject-failure", "2"],
         cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     fig = {f["name"]: f for f in summary["figures"]}
     rows = summary["patrols"]
     print(proc.stdout[-4000:])
-    assert len(rows) == 3
+    assert len(rows) == 4
     assert fig["localisation error p95, all patrols"]["value"] <= 0.10
     assert fig["localisation error max, all patrols"]["value"] <= 0.25
     assert all(r["docked"] for r in rows)
     verdicts = {r["patrol"]: (r["map_judged"], r["map_accepted"]) for r in rows}
-    assert verdicts == {1: (True, True), 2: (True, False), 3: (True, True)}
+    assert verdicts == {1: (True, True), 2: (True, False), 3: (True, True), 4: (True, True)}
     # A waypoint is missed only when its room's door was shut (no_path), never from churn.
     assert all(r["recoveries"] <= 3 for r in rows), rows
     assert fig["achieved real-time factor while patrolling"]["value"] >= 9.0
