@@ -60,7 +60,10 @@ class MapperNode(Node):
             self.subscribe(keys.POSE, self.on_pose)
             self.subscribe(keys.MAP, self.on_map, latched=True)
         self.inbox(keys.SCAN, self.on_scan, name="insert")
-        self.timer(0.05, self._finish, "finish")
+        # Stillness is judged on the odometry's stamps, so the check runs on new odometry,
+        # not on the clock: a replay's clock stops with its last message.
+        self._odom_seen = threading.Event()
+        self.spawn(self._finish_loop, "finish")
         self._call(self.core.on_start, self.now())
 
     def _call(self, event: Any, *args: Any) -> Any:
@@ -76,6 +79,7 @@ class MapperNode(Node):
             return
         with self._lock:
             self.core.on_odom(s)
+        self._odom_seen.set()
 
     def on_map(self, msg: Any) -> None:
         if msg.header.frame_id not in MAP_FRAMES:
@@ -111,7 +115,17 @@ class MapperNode(Node):
             self.core.map_odom.wait_for(t, self.cfg.pose_wait_s)
         self._call(self.core.on_scan, scan, t)
 
-    def _finish(self, _now: float) -> None:
+    def _finish_loop(self) -> None:
+        while not self._stop.is_set():
+            if self._odom_seen.wait(0.5):
+                self._odom_seen.clear()
+                try:
+                    self._finish()
+                except Exception as exc:
+                    self.drops.drop("handler_error", f"finish: {exc!r}")
+                    self.log.exception("finishing the patrol map failed")
+
+    def _finish(self) -> None:
         out = self._call(self.core.tick)
         if out.patrol_map is not None:
             self.send(out.patrol_map)

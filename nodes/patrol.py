@@ -44,6 +44,8 @@ class PatrolNodeConfig:
         state_period_s: republish ``patrol/state`` this often (s).
         report_wait_s: a patrol's report waits this long (s) for the map server's
             verdict on its map.
+        redock_period_s: after a patrol ended off the charger, docking is tried again
+            this often (s) while idle (0: never).
     """
 
     waypoints: tuple[Pose, ...]
@@ -53,6 +55,7 @@ class PatrolNodeConfig:
     step_period_s: float = 0.5
     state_period_s: float = 1.0
     report_wait_s: float = 60.0
+    redock_period_s: float = 120.0
 
     def __post_init__(self) -> None:
         if not self.waypoints:
@@ -62,7 +65,8 @@ class PatrolNodeConfig:
 
     def executive(self, dock: Dock, utc_offset_s: float) -> PatrolConfig:
         return PatrolConfig(self.waypoints, dock.pose, dock.undock_distance_m, self.schedule,
-                            utc_offset_s, self.low_battery_fraction, self.start_battery_fraction)
+                            utc_offset_s, self.low_battery_fraction, self.start_battery_fraction,
+                            redock_period_s=self.redock_period_s)
 
 
 class PatrolNode(Node):

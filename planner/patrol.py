@@ -125,6 +125,10 @@ class PatrolConfig:
             charger missed).
         dock_approach_m: the docking move starts only within this of the pre-dock pose;
             farther, the robot goes there again first.
+        redock_period_s: after a patrol has ended off the charger, the way home and the
+            docking move are tried again this often (s) while idle, without mapping, so
+            that a robot left beside its charger (a person was in the way) charges before
+            the next patrol rather than wait there for it (0: never).
     """
 
     waypoints: tuple[Pose2D, ...]
@@ -136,6 +140,7 @@ class PatrolConfig:
     start_battery_fraction: float = 0.5
     dock_attempts: int = 3
     dock_approach_m: float = 0.5
+    redock_period_s: float = 120.0
 
     @property
     def undock_pose(self) -> Pose2D:
@@ -252,6 +257,7 @@ class PatrolExecutive:
         self._stats: _PatrolStats | None = None
         self._patrols = 0
         self._last_pose: Pose2D | None = None
+        self._redock_at: float | None = None
 
     @property
     def current_goal(self) -> GoalRequest | None:
@@ -331,7 +337,33 @@ class PatrolExecutive:
         self.phase = PatrolPhase.IDLE
         self._goal = None
         self._stats = None
+        period = self.config.redock_period_s
+        self._redock_at = now_s + period if not st.docked and period > 0 else None
         return self._out(report=report)
+
+    def _near_pre_dock(self, pose: Pose2D | None) -> bool:
+        cfg = self.config
+        return pose is not None and math.hypot(
+            pose[0] - cfg.undock_pose[0], pose[1] - cfg.undock_pose[1]) <= cfg.dock_approach_m
+
+    def _home(self, inp: PatrolInput, nav: NavResult | None) -> PatrolOutput:
+        """Idle off the charger: the pre-dock pose, then the docking move, every
+        ``redock_period_s`` until the robot is on the charger."""
+        cfg = self.config
+        goal = self._goal
+        if goal is not None:
+            if nav is None or nav.outcome is NavOutcome.ACTIVE:
+                return self._out()
+            ok = nav.outcome is NavOutcome.SUCCEEDED
+            if goal.purpose == "pre-dock" and (ok or self._near_pre_dock(inp.pose or self._last_pose)):
+                return self._out(goal=self._new_goal(cfg.dock_pose, "dock", straight=True))
+            self._goal = None
+            docked = ok and goal.purpose == "dock"
+            self._redock_at = None if docked else inp.now_s + cfg.redock_period_s
+            return self._out()
+        if self._redock_at is not None and inp.now_s >= self._redock_at:
+            return self._out(goal=self._new_goal(cfg.undock_pose, "pre-dock"))
+        return self._out()
 
     def step(self, inp: PatrolInput) -> PatrolOutput:
         self._track(inp)
@@ -364,17 +396,20 @@ class PatrolExecutive:
         if self.phase is PatrolPhase.IDLE:
             if inp.estop:
                 return self._out()
-            if battery is not None and battery < self.config.start_battery_fraction:
-                return self._out()
-            if not self.config.schedule.is_due(inp.now_s, self._last_start,
-                                               self.config.utc_offset_s):
-                return self._out()
+            if (battery is not None and battery < self.config.start_battery_fraction) or \
+                    not self.config.schedule.is_due(inp.now_s, self._last_start,
+                                                    self.config.utc_offset_s):
+                return self._home(inp, nav)
+            # A patrol that falls due ends a way home under way.
+            homing = self._goal is not None
+            self._redock_at = None
             self._last_start = inp.now_s
             self._patrols += 1
             self._stats = _PatrolStats(self._patrols, inp.now_s, inp.map_used)
             self._wp_index = 0
             self.phase = PatrolPhase.UNDOCKING
-            return self._out(goal=self._new_goal(self.config.undock_pose, "undock",
+            return self._out(cancel=homing,
+                             goal=self._new_goal(self.config.undock_pose, "undock",
                                                  straight=True))
 
         st = self._stats
@@ -409,10 +444,7 @@ class PatrolExecutive:
             return self._out(goal=self._next_waypoint_or_home())
         cfg = self.config
         if self.phase is PatrolPhase.RETURNING:
-            pose = inp.pose or self._last_pose
-            near = pose is not None and math.hypot(
-                pose[0] - cfg.undock_pose[0], pose[1] - cfg.undock_pose[1]) <= cfg.dock_approach_m
-            if ok or near:
+            if ok or self._near_pre_dock(inp.pose or self._last_pose):
                 self.phase = PatrolPhase.DOCKING
                 return self._out(goal=self._new_goal(cfg.dock_pose, "dock", straight=True))
             return self._retry_dock(inp.now_s)

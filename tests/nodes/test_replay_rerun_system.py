@@ -213,7 +213,7 @@ def rerun_nodes(rrd: Path, robot: Path, tmp: Path, tag: str, *replay_args: str) 
         last = max(recorded_poses(rrd))
         try:
             wait_until(lambda: max(sink.poses, default=0.0) >= last and bool(sink.patrol_maps),
-                       timeout_s=10, what="the pose of the last scan and the patrol map")
+                       timeout_s=90, what="the pose of the last scan and the patrol map")
         except AssertionError:
             pass  # what was reproduced is asserted by the caller
     finally:

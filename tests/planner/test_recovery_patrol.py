@@ -162,6 +162,48 @@ def test_low_battery_goes_home_and_estop_pauses() -> None:
     assert end.report.low_battery and end.report.waypoints_missed == 3 and end.report.estops == 1
 
 
+def _end_undocked(ex: PatrolExecutive, t: float) -> float:
+    g = ex.step(PatrolInput(t, pose=(0.0, 0.0, 0.0), battery_fraction=0.9)).goal
+    assert g is not None and g.purpose == "undock"
+    out = ex.step(PatrolInput(t + 1, nav=_done(g.goal_id, False)))  # cannot leave the dock
+    assert out.report is not None and not out.report.docked
+    return t + 1
+
+
+def test_a_patrol_ended_off_the_charger_is_followed_by_docking_again_while_idle() -> None:
+    ex = _exec(redock_period_s=120.0)
+    t = _end_undocked(ex, MONDAY_6 + 3 * 3600)
+    assert ex.step(PatrolInput(t + 119, pose=(2.0, 0.0, 0.0))).goal is None
+    home = ex.step(PatrolInput(t + 121, pose=(2.0, 0.0, 0.0)))
+    assert home.phase is PatrolPhase.IDLE and not home.mapping_active
+    assert home.goal is not None and home.goal.purpose == "pre-dock"
+    # A failed way home waits another period; a later one goes on to the docking move.
+    failed = ex.step(PatrolInput(t + 130, pose=(2.0, 0.0, 0.0), nav=_done(home.goal.goal_id, False)))
+    assert failed.goal is None and failed.report is None
+    assert ex.step(PatrolInput(t + 200, pose=(2.0, 0.0, 0.0))).goal is None
+    again = ex.step(PatrolInput(t + 251, pose=(2.0, 0.0, 0.0))).goal
+    assert again is not None and again.purpose == "pre-dock"
+    dock = ex.step(PatrolInput(t + 260, pose=(0.6, 0.0, 0.0), nav=_done(again.goal_id))).goal
+    assert dock is not None and dock.purpose == "dock" and dock.straight
+    done = ex.step(PatrolInput(t + 265, pose=(0.0, 0.0, 0.0), nav=_done(dock.goal_id)))
+    assert done.goal is None and done.report is None and done.phase is PatrolPhase.IDLE
+    # On the charger: no more tries.
+    assert ex.step(PatrolInput(t + 1000, pose=(0.0, 0.0, 0.0), battery_fraction=0.3)).goal is None
+
+
+def test_a_patrol_due_ends_the_way_home_and_a_zero_period_never_tries() -> None:
+    ex = _exec(redock_period_s=60.0)
+    t = _end_undocked(ex, MONDAY_6 + 3 * 3600)
+    home = ex.step(PatrolInput(t + 61, pose=(2.0, 0.0, 0.0))).goal
+    assert home is not None
+    start = ex.step(PatrolInput(t + 600, pose=(2.0, 0.0, 0.0), battery_fraction=0.9))
+    assert start.cancel and start.goal is not None and start.goal.purpose == "undock"
+    assert start.phase is PatrolPhase.UNDOCKING
+    never = _exec(redock_period_s=0.0)
+    t = _end_undocked(never, MONDAY_6 + 3 * 3600)
+    assert never.step(PatrolInput(t + 100_000, pose=(2.0, 0.0, 0.0), battery_fraction=0.1)).goal is None
+
+
 def test_no_start_on_low_battery_or_estop() -> None:
     ex = _exec()
     t = MONDAY_6 + 3 * 3600

@@ -21,7 +21,9 @@ def test_every_topic_and_service_type_and_every_node_config_is_a_target():
         x for s in keys.SERVICES for x in (s.request_type, s.reply_type) if x}
     assert {f"messages.decode {t}" for t in types} <= set(TARGETS)
     assert {f"config.from_mapping {c.__name__}" for c in fuzz.config_classes()} <= set(TARGETS)
-    assert len(fuzz.config_classes()) == 8
+    assert {c.__name__ for c in fuzz.config_classes()} == {
+        "StackConfig", "MapServerConfig", "SimNodeConfig", "DriverConfig", "LocaliserNodeConfig",
+        "MapperNodeConfig", "PlannerConfig", "PatrolNodeConfig", "RecorderNodeConfig"}
 
 
 @pytest.mark.parametrize("name", sorted(n for n in TARGETS if n.startswith("messages.")))

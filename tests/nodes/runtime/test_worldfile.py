@@ -112,8 +112,9 @@ def test_minimal_world_without_dynamic_objects(tmp_path: Path) -> None:
     assert int(dow) == 0 and float(hour) == 6.0
     assert w.segments_at(w.start_time_s).shape == (4, 4)
     grid = w.rasterise(w.start_time_s, 1.0, (0.0, 0.0), (5, 5))
+    # Walls on cell boundaries mark the cells on both sides: x = 4 m marks columns 3 and 4.
     ring = np.full((5, 5), OCCUPIED, dtype=np.int8)
-    ring[1:4, 1:4] = 0
+    ring[1:3, 1:3] = 0
     np.testing.assert_array_equal(grid, ring)
     assert read_world_file(p).sim == read_world_file(p).sim.__class__()  # defaults
 
