@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,7 @@ from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
 from nodes.runtime.inputs import MAP_FRAMES, geometry_of_grid, odom_sample, pose_of, scan_of
 from nodes.runtime.node import Node
+from nodes.runtime.robot import RobotDescription
 
 
 @dataclass(frozen=True)
@@ -49,10 +50,19 @@ class LocaliserNodeConfig(LocaliserConfig):
             raise ValueError("odom_wait_s must be >= 0")
 
 
+def with_robot_odometry(cfg: LocaliserNodeConfig, robot: RobotDescription) -> LocaliserNodeConfig:
+    """The filter's motion model from the robot description's odometry error, where it
+    gives one: the base's own, not the filter's generic prior."""
+    if robot.odometry is None:
+        return cfg
+    return replace(cfg, mcl=replace(cfg.mcl, motion=robot.odometry))
+
+
 class LocaliserNode(Node):
     def __init__(self, stack: StackConfig, cfg: LocaliserNodeConfig,
                  name: str = "localiser") -> None:
         super().__init__(name, stack)
+        cfg = with_robot_odometry(cfg, self.robot)
         self.cfg = cfg
         self.core = Localiser(cfg, np.random.default_rng(cfg.seed))
         self._lock = threading.Lock()  # the core's filter and estimate

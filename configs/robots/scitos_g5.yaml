@@ -35,3 +35,14 @@ dock:                       # the charging station in the map frame, and how to 
   undock_distance_m: 0.6
   tolerance_m: 0.1          # the charger makes contact within this of the dock pose
   yaw_tolerance_rad: 0.2
+
+odometry:                   # the wheel odometry's error: the localiser's motion model
+  # nav2_amcl's alpha1..alpha4, variances per squared motion of each filter update (the
+  # localiser updates every 0.1 m or 0.1 rad). Translation: 1 cm per sqrt(m) driven (the
+  # simulated base's wheels, configs/office.yaml sim.odometry), i.e. alpha3 =
+  # 1e-4 m^2/m / 0.1 m. On a real base, measure it (drive a known straight line several
+  # times) and put it here. Rotation keeps the localiser's prior.
+  alpha1: 0.05              # rotation from rotation (rad^2/rad^2)
+  alpha2: 0.05              # rotation from translation (rad^2/m^2)
+  alpha3: 0.001             # translation from translation (m^2/m^2)
+  alpha4: 0.05              # translation from rotation (m^2/rad^2)

@@ -1,4 +1,5 @@
-"""The robot description: footprint, wheels, limits, laser mount and dock, in one file.
+"""The robot description: footprint, wheels, limits, laser mount, dock and odometry error,
+in one file.
 
 Every node and the simulator read the same :class:`RobotDescription` (a stack config
 names the file with ``robot:``), so the footprint the planner inflates by, the laser pose
@@ -10,9 +11,10 @@ wheels, x forward; the laser mount is the ``laser`` frame in ``base_link``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from fremen.localisation.motion import OdometryMotionConfig
 from nodes.runtime.config import from_mapping, read_yaml
 
 Pose = tuple[float, float, float]
@@ -111,12 +113,21 @@ class Dock:
 
 @dataclass(frozen=True)
 class RobotDescription:
+    """The robot: every node and the simulator read it (``configs/robots/*.yaml``).
+
+    ``odometry`` is the wheel odometry's error as the localiser's odometry motion model
+    takes it (nav2_amcl's alpha1..alpha4, variances per squared motion of each filter
+    update): a property of the base, measured on it, that the localiser uses in place of
+    its generic prior. None: the localiser's prior.
+    """
+
     name: str = "scitos_g5"
     footprint: Footprint = field(default_factory=Footprint)
     wheels: Wheels = field(default_factory=Wheels)
     limits: Limits = field(default_factory=Limits)
     laser: LaserMount = field(default_factory=LaserMount)
     dock: Dock = field(default_factory=Dock)
+    odometry: OdometryMotionConfig | None = None
     source: str = field(default="<defaults>", compare=False)
 
 
@@ -129,5 +140,4 @@ def load_robot(path: str | Path | None = None) -> RobotDescription:
 
         raise ConfigError(f"{p}: unknown key 'source'")
     robot = from_mapping(RobotDescription, data, str(p))
-    return RobotDescription(robot.name, robot.footprint, robot.wheels, robot.limits,
-                            robot.laser, robot.dock, source=str(p))
+    return replace(robot, source=str(p))
