@@ -17,12 +17,14 @@ from typing import Any
 from fremen.storage import StorageError
 from nodes.runtime import registry
 from nodes.runtime.config import ConfigError, load_stack
+from nodes.runtime.lifeline import die_with_parent
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     from nodes.runtime.launcher import Launcher
     from nodes.runtime.node import setup_logging
 
+    die_with_parent()
     launcher = Launcher(args.config, with_router=not args.no_router)
     setup_logging(launcher.stack.log_level)
     launcher.run()
@@ -32,6 +34,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 def cmd_node(args: argparse.Namespace) -> int:
     from nodes.runtime.node import setup_logging
 
+    die_with_parent()
     stack = load_stack(args.config)
     setup_logging(stack.log_level)
     if args.name not in registry.NODES:

@@ -52,6 +52,7 @@ from nodes.experiments.gate import PatrolMapRecord, gate_roc, roc_figures
 from nodes.harness import Figure, format_table
 from nodes.runtime import keys, messages, registry
 from nodes.runtime.config import ZenohConfig
+from nodes.runtime.lifeline import child_env
 from nodes.runtime.node import ServiceError, call, free_tcp_port, wait_for_nodes, zenoh_config
 from nodes.runtime.robot import load_robot
 from nodes.runtime.timebase import iso, parse_time
@@ -179,7 +180,7 @@ def running_stack(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
     with open(log, "wb") as f:
         proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)],
                                 stdout=f, stderr=subprocess.STDOUT,
-                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                                env=child_env(PYTHONUNBUFFERED="1"))
         try:
             yield proc
         finally:

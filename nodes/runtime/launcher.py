@@ -24,6 +24,7 @@ import zenoh
 
 from nodes.runtime import registry
 from nodes.runtime.config import StackConfig, load_stack
+from nodes.runtime.lifeline import child_env
 from nodes.runtime.node import open_router
 from nodes.runtime.robot import load_robot
 
@@ -93,7 +94,7 @@ class Launcher:
             self._spawn(child)
 
     def _spawn(self, child: Child) -> None:
-        child.proc = subprocess.Popen(child.argv)
+        child.proc = subprocess.Popen(child.argv, env=child_env())
         child.started_at = time.monotonic()
         child.restart_at = None
         log.info("started %s (pid %d)", child.name, child.proc.pid)
@@ -170,7 +171,8 @@ def stack_process(
     stack = load_stack(config_path)
     out = subprocess.DEVNULL if log is None else log
     proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config_path)],
-                            stdout=out, stderr=subprocess.STDOUT if log is not None else out)
+                            stdout=out, stderr=subprocess.STDOUT if log is not None else out,
+                            env=child_env())
     try:
         session = zenoh.open(zenoh_config(stack.zenoh))
         try:

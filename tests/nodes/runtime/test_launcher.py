@@ -23,7 +23,8 @@ def test_a_node_that_dies_is_restarted_with_backoff(tmp_path, endpoint):
     try:
         child = launcher.children[0]
         deadline = time.monotonic() + 30
-        while child.restarts < 2 and time.monotonic() < deadline:
+        # Three runs ended: the first and two restarts.
+        while len(child.exits) < 3 and time.monotonic() < deadline:
             launcher.poll()
             time.sleep(0.05)
         assert child.restarts >= 2
