@@ -362,7 +362,7 @@ def gate_calibration(cfg: DemoConfig, obs: StackObserver, world: Any, seed_yaml:
                      start_s: float) -> list[Figure]:
     """The gate's ROC on this run's own patrol maps (:mod:`nodes.experiments.gate`),
     leaving out the patrols whose maps were knocked on purpose; the maps are kept in
-    ``patrol_maps.npz`` for ``fremen-nav experiment gate``."""
+    ``patrol_maps.npz`` for a calibration of one's own."""
     injected = {pid for pid, _ in cfg.inject_failure}
     _, reports, _ = obs.snapshot()
     ends = {round(messages.stamp_to_s(r.end), 3): int(r.patrol_id) for r in reports}

@@ -24,6 +24,9 @@ def office(shift: int = 0, door_closed: bool = False) -> np.ndarray:
 
 def make_gate(tmp_path=None, **kw) -> MapGate:
     g = FremenGrid(SHAPE, 0.05)
+    # The fixture's 3-cell shift scores 0.21 (a 1.5 m room has little structure), under
+    # the office-calibrated default: the gate's mechanics are tested at a threshold below.
+    kw.setdefault("max_score", 0.15)
     cfg = GateConfig(min_observed_cells=10, **kw)
     return MapGate(g, cfg, hypothesis_dir=None if tmp_path is None else tmp_path / "hyp")
 
