@@ -22,7 +22,7 @@ cores the same way the node shells do, in one thread, with sim time as the only 
 
 Messages carry no latency here: each output reaches its consumers in the same 20 ms
 step. The live loop's latencies and skipped scans are what the comparison with the demo
-(:mod:`nodes.experiments.livecheck`) measures. The settings are the demo's
+(``fremen-nav demo``) shows. The settings are the demo's
 (:func:`demo_settings`; a test checks them against ``nodes.apps.demo.stack_doc``).
 
 A map source may stand in for the map server's predictions (the static map of the
@@ -442,6 +442,14 @@ class InProcessStack:
         pm, res = new[-1] if new else (None, None)
         return PatrolRun(report, np.array(pose_t), np.array(pose_err), pm, res,
                          start[0] if start else None, self.map_t_s)
+
+    def adopt(self, grid: FremenGrid, gate: bool = True) -> None:
+        """Serve ``grid`` from now on (a trained model), behind the settings' gate if
+        ``gate``, else integrating every map."""
+        self.grid = grid
+        cfg = self.settings.gate
+        self.gate = MapGate(grid, cfg) if gate and cfg is not None else None
+        self.publish_map(self.t_s)
 
     # ------------------------------------------------------------------ the world
     def set_world(self, world: World) -> None:

@@ -18,30 +18,41 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from drivers.sim.world import SimConfig, World
+from fremen.grid import FremenGrid
+from fremen.localisation.common import MapGeometry
 from nodes.experiments.loop import (
     RESOLUTION_M,
     InProcessStack,
     MapSource,
     PatrolRun,
     StackSettings,
+    occupancy_cells,
 )
+from nodes.harness import Progress
 from nodes.runtime.robot import RobotDescription, load_robot
 from nodes.runtime.worldfile import load_sim_config
 
 __all__ = [
     "ROUTINE",
+    "TRAINING_DAYS",
+    "local_times",
+    "patrols_in",
     "TRAIN_HOURS",
     "Office",
     "observed_mask",
+    "patrol_at",
+    "static_map",
     "quiet_night",
+    "Quiet",
     "setup",
     "train",
+    "trained",
 ]
 
 Pose = tuple[float, float, float]
@@ -59,6 +70,8 @@ ROUTINE: tuple[Pose, ...] = (
 #: evening (doors and cupboards mostly shut), mid-morning and afternoon (mostly open).
 TRAIN_HOURS = (7.0, 10.0, 15.0, 19.0)
 DAY_S = 86400.0
+#: Training before the scored runs: two simulated weeks (§V).
+TRAINING_DAYS = 14.0
 
 
 @dataclass(frozen=True)
@@ -74,6 +87,11 @@ class Office:
     @property
     def world(self) -> World:
         return self.sim.world
+
+    @property
+    def stack_geometry(self) -> MapGeometry:
+        """The grid's geometry as the localiser and the mapper take it."""
+        return MapGeometry(self.shape, RESOLUTION_M, (self.origin[0], self.origin[1], 0.0))
 
     @property
     def start_s(self) -> float:
@@ -116,6 +134,70 @@ def train(stack: InProcessStack, days: float,
     return runs
 
 
+_TRAINED: dict[tuple[object, ...], tuple[FremenGrid, list[PatrolRun]]] = {}
+
+
+def trained(off: Office, settings: StackSettings, seed: int, days: float,
+            progress: bool = True) -> tuple[FremenGrid, list[PatrolRun]]:
+    """The grid after :func:`train` from the office's start for ``days`` days, and the
+    training patrols; kept for the process, so that the experiments of one report share
+    it. The grid returned is the cache's: copy it before integrating into it."""
+    key = (seed, days, repr(settings))
+    if key not in _TRAINED:
+        stack = off.stack(settings, off.start_s, seed)
+        n = patrols_in(stack, days)
+        stream = None if progress else Quiet()
+        with Progress(n, f"training: {days:g} simulated days", stream=stream) as bar:
+            runs = train(stack, days, on_patrol=lambda _: bar.step())
+        _TRAINED[key] = (stack.grid, runs)
+    return _TRAINED[key]
+
+
+class Quiet:
+    """A stream that drops what it is given (a silent progress bar)."""
+
+    def write(self, s: str) -> int:
+        return len(s)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+
+_STATIC: dict[tuple[object, ...], tuple[float, npt.NDArray[np.int8]]] = {}
+
+
+def patrol_at(off: Office, settings: StackSettings, grid: FremenGrid, t_s: float, seed: int,
+              map_source: MapSource | None = None, gate: bool = True) -> PatrolRun:
+    """One patrol starting at ``t_s`` from the dock, the map server serving a copy of
+    ``grid`` (or ``map_source`` standing in for it)."""
+    h = ((t_s + off.world.utc_offset_s) % DAY_S) / 3600.0
+    st = off.stack(replace(settings, hours=(h,)), t_s - 120.0, seed, map_source)
+    st.adopt(grid.copy(), gate=gate)
+    return st.run_patrol()
+
+
+def static_map(off: Office, settings: StackSettings, grid: FremenGrid, seed: int,
+               after_s: float) -> tuple[float, npt.NDArray[np.int8]]:
+    """The *static* map: one patrol on the first :func:`quiet_night` after ``after_s``,
+    its map integrated into a fresh grid seeded with the floor plan, predicted at order 0
+    (the world as a map built once, at night, shows it). Kept for the process."""
+    key = (seed, after_s, repr(settings))
+    if key not in _STATIC:
+        night = quiet_night(off.world, after_s)
+        run = patrol_at(off, settings, grid, night, seed * 1000 + 999)
+        if run.patrol_map is None:
+            raise RuntimeError("the night patrol made no map")
+        g = FremenGrid(off.shape, RESOLUTION_M, (off.origin[0], off.origin[1], 0.0),
+                       settings.periods_s)
+        g.integrate(off.floor_plan, off.start_s - 3600.0)
+        g.integrate(run.patrol_map.cells, night)
+        _STATIC[key] = (night, occupancy_cells(g.predict(night, order=0)))
+    return _STATIC[key]
+
+
 def patrols_in(stack: InProcessStack, days: float) -> int:
     """How many patrols :func:`train` will run (for a progress bar)."""
     per_day = len(stack.settings.hours)
@@ -145,3 +227,30 @@ def observed_mask(runs: list[PatrolRun], shape: tuple[int, int]) -> npt.NDArray[
         if r.patrol_map is not None:
             seen |= r.patrol_map.cells >= 0
     return seen
+
+
+def local_times(world: World, after_s: float, n: int, hours: tuple[float, float],
+                weekend: bool, spacing_s: float = 3600.0,
+                accept: Callable[[float], bool] | None = None) -> list[float]:
+    """The first ``n`` instants after ``after_s`` on 10-minute steps, ``spacing_s`` apart
+    at least, between local ``hours[0]`` and ``hours[1]`` on weekends (``weekend``) or
+    weekdays, for which ``accept`` (if given) holds. Deterministic: a pure function of the
+    world's schedules."""
+    utc = world.utc_offset_s
+    out: list[float] = []
+    day0 = math.floor((after_s + utc) / DAY_S) * DAY_S - utc
+    for d in range(0, 400):
+        start = day0 + d * DAY_S
+        # 1970-01-01 was a Thursday: weekday index 0 = Monday.
+        wd = (int((start + utc) // DAY_S) + 3) % 7
+        if (wd >= 5) != weekend:
+            continue
+        t = start + hours[0] * 3600.0
+        while t < start + hours[1] * 3600.0 and len(out) < n:
+            if t > after_s and (not out or t - out[-1] >= spacing_s) and (
+                    accept is None or accept(t)):
+                out.append(t)
+            t += 600.0
+        if len(out) >= n:
+            return out
+    raise ValueError(f"only {len(out)} of {n} times found")
