@@ -2,7 +2,8 @@
 
 Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``record`` (the
 recorder), ``replay`` (a recorded session), ``demo``, ``map`` (import / predict / info),
-``bench``, ``experiment`` (door / carmen) and ``import`` (carmen, rosbag).
+``bench``, ``experiment`` (door / carmen / localisation / navigation / anomaly),
+``report`` and ``import`` (carmen, rosbag).
 """
 
 from __future__ import annotations
@@ -225,7 +226,26 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from nodes.experiments import carmen
 
         return carmen.main(args.log, args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "localisation":
+        from nodes.experiments import localisation
+
+        return localisation.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "navigation":
+        from nodes.experiments import navigation
+
+        return navigation.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "anomaly":
+        from nodes.experiments import anomaly
+
+        return anomaly.main(args.json, args.plot, quick=args.quick, seed=args.seed)
     return 2
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from nodes.experiments import report
+
+    return report.main(args.out, quick=args.quick, seed=args.seed, data=args.data,
+                       log=args.log)
 
 
 def cmd_experiment_sim_localisation(args: argparse.Namespace) -> int:
@@ -376,6 +396,18 @@ def build_parser() -> argparse.ArgumentParser:
     carmen.add_argument("log")
     _experiment_options(carmen, "the revisit split, 4 global starts, one bootstrap run (<= 60 s)")
     carmen.set_defaults(func=cmd_experiment)
+    loc = exps.add_parser("localisation", help="localisation error vs laser range on the "
+                          "static, averaged and predicted maps (Fig. 6)")
+    _experiment_options(loc, "one training day, two passes, three ranges (<= 60 s)")
+    loc.set_defaults(func=cmd_experiment)
+    nav = exps.add_parser("navigation", help="patrol speed and recoveries on the static and "
+                          "the predicted map (Table I)")
+    _experiment_options(nav, "one training day, two patrols per condition (<= 60 s)")
+    nav.set_defaults(func=cmd_experiment)
+    ano = exps.add_parser("anomaly", help="the gate over 100 patrols with a mapping failure "
+                          "and a lasting change, and the score's ROC (Fig. 7)")
+    _experiment_options(ano, "8 patrols, failure at 3, change at 5 (<= 60 s)")
+    ano.set_defaults(func=cmd_experiment)
     simloc = exps.add_parser("sim-localisation", help="localiser and patrol-mapper accuracy "
                              "in the simulated office (tracking, global, kidnapping, patrol map)")
     simloc.add_argument("--trials", type=int, default=10)
@@ -383,6 +415,17 @@ def build_parser() -> argparse.ArgumentParser:
     simloc.add_argument("--json", default=None)
     simloc.add_argument("--quick", action="store_true", help="short patrol, 3 trials (smoke test)")
     simloc.set_defaults(func=cmd_experiment_sim_localisation)
+
+    rep = sub.add_parser("report", help="run every experiment and write out/report.md "
+                         "with the tables beside the paper's, the plots, seeds and commands")
+    rep.add_argument("--out", default="out", help="directory for report.md, JSON and PNGs")
+    rep.add_argument("--quick", action="store_true", help="every experiment's --quick")
+    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--data", default="/work/shared/data/door",
+                     help="the door benchmark's data directory")
+    rep.add_argument("--log", default=None, help="a CARMEN log for the carmen experiment "
+                     "(default: the first *.clf / *.log under /work/shared/data)")
+    rep.set_defaults(func=cmd_report)
 
     imp_top = sub.add_parser("import", help="convert datasets for replay and the cores")
     imps = imp_top.add_subparsers(dest="import_what", required=True)

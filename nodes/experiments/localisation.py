@@ -186,7 +186,7 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> Localisati
                                    spacing_s=5400.0, accept=all_open)
     tasks = [(t, seed * 1000 + k) for k, t in enumerate(times)]
     label = "localisation: passes" + (" (quick)" if quick else "")
-    with Progress(len(tasks), label, stream=None if progress else office_mod.Quiet()) as bar:
+    with Progress(len(tasks), label, stream=None if progress else office_mod.quiet()) as bar:
         done = fork_map(lambda task: record_pass(off, settings, grid, task[0], task[1]),
                         tasks, on_result=lambda i: bar.step())
     passes = list(done)
@@ -199,7 +199,7 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> Localisati
             for i, r in enumerate(ranges):
                 jobs.append((k, m, i, maps[m], r))
     with Progress(len(jobs), "localisation: replays",
-                  stream=None if progress else office_mod.Quiet()) as bar:
+                  stream=None if progress else office_mod.quiet()) as bar:
         errs = fork_map(lambda j: replay(off, settings, passes[j[0]], j[3], j[4], seed + j[0]),
                         jobs, on_result=lambda i: bar.step())
     errors: dict[str, list[list[float]]] = {m: [[] for _ in ranges] for m in MAPS}

@@ -90,7 +90,7 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> Navigation
         r = office_mod.patrol_at(off, settings, grid, t, s, map_source=source).report
         return r.average_speed_mps, r.recovery_events, r.waypoints_missed
 
-    stream = None if progress else office_mod.Quiet()
+    stream = None if progress else office_mod.quiet()
     label = "navigation: patrols" + (" (quick)" if quick else "")
     with Progress(len(tasks), label, stream=stream) as bar:
         out = fork_map(one, tasks, on_result=lambda i: bar.step())

@@ -16,8 +16,10 @@
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Callable
+from typing import TextIO
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -43,13 +45,13 @@ __all__ = [
     "TRAINING_DAYS",
     "local_times",
     "patrols_in",
+    "quiet",
     "TRAIN_HOURS",
     "Office",
     "observed_mask",
     "patrol_at",
     "static_map",
     "quiet_night",
-    "Quiet",
     "setup",
     "train",
     "trained",
@@ -146,24 +148,16 @@ def trained(off: Office, settings: StackSettings, seed: int, days: float,
     if key not in _TRAINED:
         stack = off.stack(settings, off.start_s, seed)
         n = patrols_in(stack, days)
-        stream = None if progress else Quiet()
+        stream = None if progress else quiet()
         with Progress(n, f"training: {days:g} simulated days", stream=stream) as bar:
             runs = train(stack, days, on_patrol=lambda _: bar.step())
         _TRAINED[key] = (stack.grid, runs)
     return _TRAINED[key]
 
 
-class Quiet:
-    """A stream that drops what it is given (a silent progress bar)."""
-
-    def write(self, s: str) -> int:
-        return len(s)
-
-    def flush(self) -> None:
-        pass
-
-    def isatty(self) -> bool:
-        return False
+def quiet() -> TextIO:
+    """A stream for a silent progress bar."""
+    return io.StringIO()
 
 
 _STATIC: dict[tuple[object, ...], tuple[float, npt.NDArray[np.int8]]] = {}
