@@ -41,7 +41,7 @@ import numpy.typing as npt
 
 from fremen.grid import FremenGrid
 from fremen.localisation.common import LaserScan
-from fremen.localisation.localiser import Localiser
+from fremen.localisation.localiser import Localiser, ScanOutputs
 from fremen.localisation.stamped import OdomSample
 from nodes.experiments import office as office_mod
 from nodes.experiments.loop import InProcessStack, StackSettings, demo_settings, occupancy_cells
@@ -88,7 +88,7 @@ class _Recorder(Localiser):
         self.odom_log.append(sample)
         super().on_odom(sample)
 
-    def on_scan(self, scan: LaserScan, t_s: float):  # type: ignore[no-untyped-def]
+    def on_scan(self, scan: LaserScan, t_s: float) -> ScanOutputs:
         assert self.stack is not None
         p = self.stack.true_pose
         self.scan_log.append((t_s, scan, (p.x_m, p.y_m, p.yaw_rad)))

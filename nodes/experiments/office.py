@@ -19,8 +19,8 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Callable
-from typing import TextIO
 from dataclasses import dataclass, replace
+from typing import TextIO
 
 import numpy as np
 import numpy.typing as npt

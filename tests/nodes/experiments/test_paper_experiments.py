@@ -1,0 +1,158 @@
+"""The §V experiments (localisation, navigation, anomaly) and the report.
+
+Each experiment's ``--quick`` run is asserted against its target figures. Targets the
+simulated office does not reach are marked ``xfail`` (not strict: a run that meets one
+passes), so the suite records the shortfall instead of hiding it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nodes.experiments import anomaly, localisation, navigation, office
+from nodes.experiments.report import _figures_md
+from nodes.harness import Figure, write_json
+from nodes.runtime.worldfile import load_world
+
+DAY = 86400.0
+
+
+def _by_name(figs: list[Figure]) -> dict[str, Figure]:
+    return {f.name: f for f in figs}
+
+
+# ------------------------------------------------------------------ small pieces
+
+
+def test_local_times_fall_on_the_asked_days_and_hours() -> None:
+    world = load_world()
+    t0 = world.start_time_s  # a Monday 06:00
+    wk = office.local_times(world, t0, 5, (13.0, 17.0), weekend=False, spacing_s=5400.0)
+    we = office.local_times(world, t0, 3, (10.0, 16.0), weekend=True)
+    for t in wk:
+        h = ((t + world.utc_offset_s) % DAY) / 3600.0
+        wd = (int((t + world.utc_offset_s) // DAY) + 3) % 7
+        assert 13.0 <= h < 17.0 and wd < 5
+    assert all(b - a >= 5400.0 for a, b in zip(wk, wk[1:], strict=False))
+    assert all((int((t + world.utc_offset_s) // DAY) + 3) % 7 >= 5 for t in we)
+    assert office.local_times(world, t0, 5, (13.0, 17.0), weekend=False,
+                              spacing_s=5400.0) == wk
+
+
+def test_quiet_night_has_every_door_shut() -> None:
+    world = load_world()
+    t = office.quiet_night(world, world.start_time_s)
+    assert not world.door_states(t).any()
+    assert t > world.start_time_s
+
+
+def test_auc_separates_and_ties_count_half() -> None:
+    assert anomaly.auc([0.1, 0.2], [0.5, 0.6]) == 1.0
+    assert anomaly.auc([0.5, 0.6], [0.1, 0.2]) == 0.0
+    assert anomaly.auc([0.3], [0.3]) == 0.5
+    assert math.isnan(anomaly.auc([], [0.3]))
+
+
+def test_changes_count_disagreeing_observed_cells() -> None:
+    before = np.array([[0.9, 0.1], [np.nan, 0.2]])
+    cells = np.array([[0, 0], [100, -1]], dtype=np.int8)
+    # (0,0): model occupied, seen free -> 1; (0,1) agrees; (1,0) model unknown; (1,1) unseen.
+    assert anomaly._changes(before, cells) == 1
+
+
+def test_moved_world_adds_the_cabinets_for_good() -> None:
+    world = load_world()
+    moved = anomaly.moved_world(world)
+    n = len(anomaly.MOVED) * 4
+    assert moved.static_segments.shape[0] == world.static_segments.shape[0] + n
+    origin, shape = world.grid_geometry(0.05, 1.0)
+    a = world.rasterise(world.start_time_s, 0.05, origin, shape)
+    b = moved.rasterise(world.start_time_s, 0.05, origin, shape)
+    assert np.count_nonzero((b == 100) & (a != 100)) > 100
+
+
+def test_win_back_is_the_share_of_the_lost_speed() -> None:
+    c = navigation.CONDITIONS
+    res = navigation.NavigationResult({c[0]: [0.2], c[1]: [0.1], c[2]: [0.18]},
+                                      {k: [0] for k in c}, {k: [0] for k in c},
+                                      {k: [] for k in c}, 14.0)
+    assert res.win_back() == pytest.approx(0.8)
+
+
+def test_report_lists_figures_with_their_verdicts(tmp_path: Path) -> None:
+    path = tmp_path / "x.json"
+    write_json(path, "x", [Figure("a", 0.5, "m", "<= 0.7"), Figure("b", 2.0, "", ">= 3"),
+                           Figure("c", 1.0, "", "-")])
+    md = _figures_md(path)
+    assert "a | 0.5 | m | <= 0.7 | yes" in md
+    assert "b | 2 |  | >= 3 | **no**" in md
+    assert json.loads(path.read_text())["figures"][2]["met"] is None
+
+
+# ------------------------------------------------------------------ the --quick runs
+
+
+@pytest.fixture(scope="module")
+def localisation_quick() -> localisation.LocalisationResult:
+    return localisation.run(0, quick=True, progress=False)
+
+
+@pytest.fixture(scope="module")
+def navigation_quick() -> navigation.NavigationResult:
+    return navigation.run(0, quick=True, progress=False)
+
+
+@pytest.fixture(scope="module")
+def anomaly_quick() -> anomaly.AnomalyResult:
+    return anomaly.run(0, quick=True, progress=False)
+
+
+def test_localisation_quick_tracks_on_every_map(
+        localisation_quick: localisation.LocalisationResult) -> None:
+    res = localisation_quick
+    assert len(res.pass_times_s) == 2
+    for m in localisation.MAPS:
+        for i in range(len(res.ranges_m)):
+            assert len(res.errors[m][i]) == 2
+            assert 0.0 < res.mean(m, i) < 1.0, (m, res.ranges_m[i])
+
+
+@pytest.mark.xfail(reason="in the simulated office the predicted map does not beat the "
+                   "night-built static map by 30 % at 4 m", strict=False)
+def test_localisation_quick_meets_the_4m_target(
+        localisation_quick: localisation.LocalisationResult) -> None:
+    f = _by_name(localisation.figures(localisation_quick))["4 m laser: predicted / static error"]
+    assert f.met(), f
+
+
+def test_navigation_quick_runs_every_condition(
+        navigation_quick: navigation.NavigationResult) -> None:
+    res = navigation_quick
+    for c in navigation.CONDITIONS:
+        assert len(res.speeds_mps[c]) == 2
+        assert all(0.05 < v < 1.0 for v in res.speeds_mps[c])
+
+
+@pytest.mark.xfail(reason="the weekday changes of the simulated office cost no speed on the "
+                   "static map, so there is nothing to win back", strict=False)
+def test_navigation_quick_meets_its_targets(
+        navigation_quick: navigation.NavigationResult) -> None:
+    figs = _by_name(navigation.figures(navigation_quick))
+    for name in ("predicted / static recoveries, weekday afternoons",
+                 "speed the changes cost, won back by the predicted map"):
+        assert figs[name].met(), figs[name]
+
+
+def test_anomaly_quick_meets_its_targets(anomaly_quick: anomaly.AnomalyResult) -> None:
+    figs = _by_name(anomaly.figures(anomaly_quick))
+    for name in ("failure, gate on: the failed map rejected",
+                 "gate on: agreement off the no-failure run's",
+                 "gate on: patrols until the rearrangement is in the model"):
+        assert figs[name].met(), figs[name]
+    fault = figs["gate on: patrols until the rearrangement is in the model"]
+    assert fault.value >= 1
