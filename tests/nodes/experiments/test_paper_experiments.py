@@ -156,3 +156,22 @@ def test_anomaly_quick_meets_its_targets(anomaly_quick: anomaly.AnomalyResult) -
         assert figs[name].met(), figs[name]
     fault = figs["gate on: patrols until the rearrangement is in the model"]
     assert fault.value >= 1
+
+
+def test_the_in_process_stack_has_the_demos_settings(tmp_path: Path) -> None:
+    from nodes.apps import demo
+    from nodes.experiments.loop import DEMO_WAYPOINTS, demo_settings
+    from nodes.runtime.robot import load_robot
+
+    cfg = demo.DemoConfig(out=tmp_path, seed=3)
+    doc = demo.stack_doc(cfg, "tcp/127.0.0.1:1", tmp_path / "seed.yaml", 1, 2)["nodes"]
+    s = demo_settings(load_robot(), hours=tuple(cfg.hours), seed=3)
+    assert tuple(tuple(w) for w in doc["patrol"]["waypoints"]) == DEMO_WAYPOINTS == s.waypoints
+    assert tuple(sorted(doc["patrol"]["schedule"]["times_h"])) == s.hours
+    assert doc["patrol"]["report_wait_s"] == s.report_wait_s
+    assert tuple(doc["localiser"]["initial_pose"]) == s.localiser.initial_pose
+    assert tuple(doc["localiser"]["initial_std"]) == s.localiser.initial_std
+    assert doc["mapper"]["mode"] == s.mapper.mode
+    assert doc["mapper"]["max_usable_range_m"] == s.mapper.max_usable_range_m
+    assert doc["planner"]["ompl_seed"] == s.planner.ompl_seed
+    assert doc["driver"]["laser"]["range_max_m"] == s.laser_range_m
