@@ -17,8 +17,11 @@ Protocol (``fremen-nav experiment localisation``):
    predicted: FreMEn for the pass's start) and each laser cut (2, 4, 6, 8, 12, 20 m), the
    localiser core (:class:`fremen.localisation.localiser.Localiser`, the demo's filter)
    is run again on the recorded inputs of the stretch ``x`` 9-23 m of the corridor
-   (outbound), starting at the true pose with the demo's initial spread (5 cm, 3°). The
-   scans it sees are cut as :meth:`~fremen.localisation.common.LaserScan.limited` cuts
+   (outbound), its particles spread about the true pose by :data:`INITIAL_STD` (0.5 m
+   along the corridor, 0.2 m across, 0.1 rad): the map, not the odometry, has to place
+   the robot along the corridor. (With the demo's 5 cm spread the filter tracks to
+   2-3 cm on every map and at every range: the sim's odometry alone carries it through
+   the stretch, and the maps cannot differ.) The scans it sees are cut as :meth:`~fremen.localisation.common.LaserScan.limited` cuts
    them (longer readings become no-returns). The position error is sampled at every scan
    past the cupboards (``x`` 12-20 m).
 
