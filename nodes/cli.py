@@ -421,8 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="out", help="directory for report.md, JSON and PNGs")
     rep.add_argument("--quick", action="store_true", help="every experiment's --quick")
     rep.add_argument("--seed", type=int, default=0)
-    rep.add_argument("--data", default="/work/shared/data/door",
-                     help="the door benchmark's data directory")
+    rep.add_argument("--data", default=None,
+                     help="the door benchmark's data directory (default: the shared greg_door)")
     rep.add_argument("--log", default=None, help="a CARMEN log for the carmen experiment "
                      "(default: the first *.clf / *.log under /work/shared/data)")
     rep.set_defaults(func=cmd_report)

@@ -14,7 +14,10 @@ Protocol (``fremen-nav experiment anomaly``):
    integrated).
 3. **Lasting change.** Before patrol :data:`MOVE_RUN` (60) a row of cabinets is put along
    the corridor for good (:data:`MOVED`). It should be accepted,
-   through the gate's alternative-hypothesis store, within a few patrols.
+   within a few patrols: a patrol map showing it integrated (straight away, or promoted
+   from the gate's alternative-hypothesis store), and the number of patrols until the
+   FreMEn prediction itself shows it (p > 0.5), which takes as long as the change
+   needs to outweigh the history.
 4. **Figures.** Per patrol, the changes detected: the patrol map's observed cells that
    disagree with the model's prediction for its time thresholded at 0.5, and the gate's
    score. The final model's agreement with the ground truth: over the cells the patrols
@@ -37,6 +40,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from drivers.sim.world import World, box_segments
 from nodes.experiments import office as office_mod
@@ -59,6 +63,8 @@ WAYPOINTS = (*ROUTINE[:3], (28.5, 9.75, math.pi))
 #: A 7 m row of low cabinets put along the corridor's north wall between two doorways.
 MOVED = ((23.5, 10.25, 30.5, 10.5),)
 ACCEPT_WITHIN = 5
+#: A patrol here takes about 150 s; one still out after this is lost (a corrupted map).
+PATROL_MAX_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -76,8 +82,9 @@ class RunRow:
 class BranchResult:
     rows: list[RunRow]
     agreement: float
-    shown_at: int | None  # the first patrol after which the model shows the rearrangement
-    via_hypothesis: bool
+    integrated_at: int | None  # the first patrol whose map with the change was integrated
+    shown_at: int | None  # the first patrol after which the prediction shows the change
+    via_hypothesis: bool  # that integration was a promoted alternative hypothesis
     maps: list[PatrolMapRecord]
 
 
@@ -104,7 +111,7 @@ def _changes(before: npt.NDArray[np.float64], cells: npt.NDArray[np.int8]) -> in
 
 def _patrol(stack: InProcessStack, k: int) -> tuple[PatrolRun, RunRow]:
     before = stack.grid.copy()
-    r = stack.run_patrol()
+    r = stack.run_patrol(max_s=PATROL_MAX_S)
     pm = r.patrol_map
     if pm is None:
         return r, RunRow(k, stack.t_s, 0, math.nan, False, 0, "no map")
@@ -116,6 +123,21 @@ def _patrol(stack: InProcessStack, k: int) -> tuple[PatrolRun, RunRow]:
                      bool(res.accepted) if res is not None else False,
                      int(res.promoted) if res is not None else 0,
                      res.reason if res is not None else "")
+
+
+def _occupied(p: npt.NDArray[np.float64]) -> npt.NDArray[np.int8]:
+    out = np.full(p.shape, -1, dtype=np.int8)
+    known = np.isfinite(p)
+    out[known] = np.where(p[known] > 0.5, 100, 0)
+    return out
+
+
+def _shows(cells: npt.NDArray[np.int8], new: npt.NDArray[np.bool_]) -> bool:
+    """Whether ``cells`` mark at least half of the new structure they observed (one cell
+    of tolerance for the registration) as occupied."""
+    occ = ndimage.binary_dilation(cells == 100, iterations=1)
+    seen = new & ndimage.binary_dilation(cells >= 0, iterations=1)
+    return bool(seen.sum() >= 10 and np.mean(occ[seen]) >= 0.5)
 
 
 def _record(r: PatrolRun) -> PatrolMapRecord | None:
@@ -154,30 +176,40 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> AnomalyRes
     new_cells = (off.truth(off.start_s, world2) == 100) & (off.truth(off.start_s) != 100)
 
     def branch(name: str) -> BranchResult:
+        st = stack
         if name != BRANCHES[0]:
-            stack.mapper.config = replace(stack.mapper.config, pose_faults={fault_run: FAULT})
+            st.mapper.config = replace(st.mapper.config, pose_faults={fault_run: FAULT})
         if name == BRANCHES[2]:
-            stack.gate = None
+            st.gate = None
         rows: list[RunRow] = []
         maps = list(shared_maps)
         shown_at: int | None = None
+        integrated_at: int | None = None
         via = False
         for k in range(fault_run, n_runs + 1):
             if k == move_run:
-                stack.set_world(world2)
-            r, row = _patrol(stack, k)
+                st.set_world(world2)
+            try:
+                r, row = _patrol(st, k)
+            except RuntimeError as e:
+                # A robot lost on a corrupted map does not come home: the run counts as
+                # failed and the robot is put back on its dock, the model kept.
+                rows.append(RunRow(k, st.t_s, 0, math.nan, False, 0, f"failed: {e}"))
+                st = _restarted(off, st, seed * 1000 + k)
+                continue
             rows.append(row)
             rec = _record(r)
             if rec is not None:
                 maps.append(rec)
-            if k >= move_run and shown_at is None:
-                via = via or row.promoted > 0
-                pred = stack.grid.predict(stack.t_s)
-                seen = new_cells & np.isfinite(pred)
-                if seen.any() and float(np.mean(pred[seen] > 0.5)) >= 0.5:
+            if k >= move_run and r.patrol_map is not None:
+                if integrated_at is None and (row.accepted or row.promoted > 0) and \
+                        _shows(r.patrol_map.cells, new_cells):
+                    integrated_at = k
+                    via = row.promoted > 0
+                if shown_at is None and _shows(_occupied(st.grid.predict(st.t_s)), new_cells):
                     shown_at = k
-        agreement = _agreement(off, stack, world2, maps)
-        return BranchResult(rows, agreement, shown_at, via,
+        agreement = _agreement(off, st, world2, maps)
+        return BranchResult(rows, agreement, integrated_at, shown_at, via,
                             maps if name == BRANCHES[0] else [])
 
     with Progress(len(BRANCHES), "anomaly: branches", stream=stream) as bar:
@@ -192,6 +224,16 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> AnomalyRes
     aucs = {f: auc(roc.normal_scores, s) for f, s in roc.fault_scores.items()}
     return AnomalyResult(n_runs, fault_run, move_run, shared, branches,
                          roc_figures(roc, live), aucs)
+
+
+def _restarted(off: office_mod.Office, old: InProcessStack, seed: int) -> InProcessStack:
+    """A stack on the dock an hour after ``old`` stopped, serving ``old``'s model and gate
+    (with its pending hypothesis), in ``old``'s world; no pose fault."""
+    st = off.stack(old.settings, old.t_s + 3600.0, seed)
+    st.set_world(old.world)
+    st.grid, st.gate = old.grid, old.gate
+    st.publish_map(st.t_s)
+    return st
 
 
 def _agreement(off: office_mod.Office, stack: InProcessStack, world: World,
@@ -234,10 +276,18 @@ def figures(res: AnomalyResult) -> list[Figure]:
                        100.0 * abs(on.agreement - ref) / ref, "%", "<= 10"))
     figs.append(Figure("gate off: agreement off the no-failure run's",
                        100.0 * abs(offg.agreement - ref) / ref, "%", "-"))
-    shown = on.shown_at
-    figs.append(Figure("gate on: patrols until the rearrangement is in the model",
-                       (shown - res.move_run + 1) if shown is not None else math.inf, "",
+    integ = on.integrated_at
+    figs.append(Figure("gate on: patrols until a map with the rearrangement is integrated",
+                       (integ - res.move_run + 1) if integ is not None else math.inf, "",
                        f"<= {ACCEPT_WITHIN}"))
+    for name in BRANCHES:
+        sh = b[name].shown_at
+        figs.append(Figure(f"{name}: patrols until the prediction shows the rearrangement",
+                           (sh - res.move_run + 1) if sh is not None else math.inf, "", "-"))
+    for name in BRANCHES:
+        figs.append(Figure(f"{name}: patrols that did not come home",
+                           sum(1 for r in b[name].rows if r.reason.startswith("failed")), "",
+                           "-"))
     figs.append(Figure("gate on: the rearrangement came through the hypothesis store",
                        1.0 if on.via_hypothesis else 0.0, "", "-"))
     figs.extend(res.roc_figures)
@@ -248,17 +298,19 @@ def figures(res: AnomalyResult) -> list[Figure]:
 
 def table(res: AnomalyResult) -> str:
     lines = ["branch | failed map | changes at the failure | final agreement | "
-             "rearrangement in the model after",
-             "---|---|---|---|---"]
+             "patrols until the change is integrated | until the prediction shows it",
+             "---|---|---|---|---|---"]
     for name in BRANCHES:
         br = res.branches[name]
         row = next((r for r in br.rows if r.run == res.fault_run), None)
         verdict = "-" if row is None else ("accepted" if row.accepted else "rejected")
-        shown = "never" if br.shown_at is None else f"{br.shown_at - res.move_run + 1} patrols"
+        integ = "never" if br.integrated_at is None else \
+            f"{br.integrated_at - res.move_run + 1}"
+        shown = "never" if br.shown_at is None else f"{br.shown_at - res.move_run + 1}"
         lines.append(f"{name} | {verdict} | {row.changes if row else '-'} | "
-                     f"{100 * br.agreement:.2f} % | {shown}")
+                     f"{100 * br.agreement:.2f} % | {integ} | {shown}")
     lines.append("paper (Fig. 7) | rejected by the gate | a spike at the failure | "
-                 "gate keeps the model intact | - |")
+                 "gate keeps the model intact | - | - |")
     return "\n".join(lines)
 
 

@@ -152,10 +152,10 @@ def test_anomaly_quick_meets_its_targets(anomaly_quick: anomaly.AnomalyResult) -
     figs = _by_name(anomaly.figures(anomaly_quick))
     for name in ("failure, gate on: the failed map rejected",
                  "gate on: agreement off the no-failure run's",
-                 "gate on: patrols until the rearrangement is in the model"):
+                 "gate on: patrols until a map with the rearrangement is integrated"):
         assert figs[name].met(), figs[name]
-    fault = figs["gate on: patrols until the rearrangement is in the model"]
-    assert fault.value >= 1
+    assert figs["failure, gate off: changes detected, failed patrol"].value > \
+        5 * figs["no failure: changes detected, failed patrol"].value
 
 
 def test_the_in_process_stack_has_the_demos_settings(tmp_path: Path) -> None:
