@@ -238,6 +238,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from nodes.experiments import anomaly
 
         return anomaly.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "livecheck":
+        from nodes.experiments import livecheck
+
+        return livecheck.main(args.json, seed=args.seed)
     return 2
 
 
@@ -408,6 +412,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "and a lasting change, and the score's ROC (Fig. 7)")
     _experiment_options(ano, "8 patrols, failure at 3, change at 5 (<= 60 s)")
     ano.set_defaults(func=cmd_experiment)
+    live = exps.add_parser("livecheck", help="the in-process stack of the experiments "
+                           "against the live one (fremen-nav demo, one day, two patrols)")
+    live.add_argument("--json", default=None)
+    live.add_argument("--seed", type=int, default=0)
+    live.set_defaults(func=cmd_experiment)
     simloc = exps.add_parser("sim-localisation", help="localiser and patrol-mapper accuracy "
                              "in the simulated office (tracking, global, kidnapping, patrol map)")
     simloc.add_argument("--trials", type=int, default=10)
