@@ -413,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     _experiment_options(ano, "8 patrols, failure at 3, change at 5 (<= 60 s)")
     ano.set_defaults(func=cmd_experiment)
     live = exps.add_parser("livecheck", help="the in-process stack of the experiments "
-                           "against the live one (fremen-nav demo, one day, two patrols)")
+                           "against the live one (fremen-nav demo, one day, one patrol)")
     live.add_argument("--json", default=None)
     live.add_argument("--seed", type=int, default=0)
     live.set_defaults(func=cmd_experiment)

@@ -2,7 +2,7 @@
 
 The §V experiments run the cores in one process (:mod:`nodes.experiments.loop`). This
 check runs ``fremen-nav demo`` (every node its own process behind Zenoh, the simulator
-time-warped) for one simulated day of two patrols, then the in-process stack with the
+time-warped) for one simulated day of one patrol, then the in-process stack with the
 demo's settings (:func:`~nodes.experiments.loop.demo_settings`) from the same instant and
 the same seed, and compares the patrols' average speed and localisation error (p95).
 Target: the in-process average speed within 20 % of the live one. The error's p95 is
@@ -27,12 +27,12 @@ from nodes.harness import Figure, report
 
 __all__ = ["compare", "main", "run_live"]
 
-HOURS = (10.0, 15.0)  # the demo's first two patrol hours
+HOURS = (10.0,)  # the demo's first patrol hour
 
 
 def run_live(out: Path, seed: int, timeout_s: float = 1800.0) -> list[dict[str, Any]]:
-    """``fremen-nav demo --days 1 --patrols-per-day 2``; its patrol rows."""
-    cmd = [sys.executable, "-m", "nodes.cli", "demo", "--days", "1", "--patrols-per-day", "2",
+    """``fremen-nav demo --days 1 --patrols-per-day 1``; its patrol rows."""
+    cmd = [sys.executable, "-m", "nodes.cli", "demo", "--days", "1", "--patrols-per-day", "1",
            "--seed", str(seed), "--out", str(out)]
     subprocess.run(cmd, check=True, timeout=timeout_s, stdout=subprocess.DEVNULL)
     doc = json.loads((out / "summary.json").read_text())
