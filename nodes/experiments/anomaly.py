@@ -133,11 +133,14 @@ def _occupied(p: npt.NDArray[np.float64]) -> npt.NDArray[np.int8]:
 
 
 def _shows(cells: npt.NDArray[np.int8], new: npt.NDArray[np.bool_]) -> bool:
-    """Whether ``cells`` mark at least half of the new structure they observed (one cell
-    of tolerance for the registration) as occupied."""
-    occ = ndimage.binary_dilation(cells == 100, iterations=1)
-    seen = new & ndimage.binary_dilation(cells >= 0, iterations=1)
-    return bool(seen.sum() >= 10 and np.mean(occ[seen]) >= 0.5)
+    """Whether ``cells`` mark the new structure (the cabinets, rows along x) as occupied
+    over at least half of its length (a patrol sees their front only), with two cells of
+    tolerance: the patrol maps put the cabinets' front up to 0.1 m behind the outline
+    the world rasterises."""
+    occ = ndimage.binary_dilation(cells == 100, iterations=2)
+    cols = np.unique(np.nonzero(new)[1])
+    hit = np.unique(np.nonzero(new & occ)[1])
+    return bool(cols.size and hit.size >= 0.5 * cols.size)
 
 
 def _record(r: PatrolRun) -> PatrolMapRecord | None:
