@@ -43,6 +43,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from drivers.sim.world import World, box_segments
+from fremen.gate import GateConfig
 from nodes.experiments import office as office_mod
 from nodes.experiments.gate import FAULTS, PatrolMapRecord, gate_roc, roc_figures
 from nodes.experiments.loop import InProcessStack, PatrolRun, demo_settings
@@ -223,7 +224,7 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> AnomalyRes
     roc = gate_roc(off.floor_plan, off.start_s - 3600.0, maps, office_mod.RESOLUTION_M,
                    off.origin, settings.periods_s, faults=FAULTS)
     gate_cfg = settings.gate
-    live = gate_cfg.max_score if gate_cfg is not None else 0.15
+    live = (gate_cfg or GateConfig()).max_score
     aucs = {f: auc(roc.normal_scores, s) for f, s in roc.fault_scores.items()}
     return AnomalyResult(n_runs, fault_run, move_run, shared, branches,
                          roc_figures(roc, live), aucs)
