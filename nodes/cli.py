@@ -29,6 +29,30 @@ def cmd_up(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from nodes.runtime.launcher import run_router
+    from nodes.runtime.node import setup_logging
+
+    setup_logging(load_stack(args.config).log_level)
+    run_router(args.config)
+    return 0
+
+
+def cmd_secure_init(args: argparse.Namespace) -> int:
+    from nodes.runtime import security
+
+    out = Path(args.dir)
+    users = sorted(registry.NODES) + list(security.OUTSIDE_USERS)
+    security.write_users(out / "users.txt", users)
+    print(f"wrote {out / 'users.txt'}: a password for each of {', '.join(users)}")
+    if not args.no_tls:
+        hosts = tuple(args.host or ("localhost", "127.0.0.1"))
+        paths = security.make_certificates(out, hosts)
+        print(f"wrote the CA {paths['ca']} and the router's certificate "
+              f"{paths['router_certificate']} for {', '.join(hosts)}")
+    return 0
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from nodes.runtime.node import setup_logging
 
@@ -271,6 +295,22 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-router", action="store_true", help="use an already running router")
     up.set_defaults(func=cmd_up)
 
+    rt = sub.add_parser("router", help="run only the stack's Zenoh router (its security "
+                        "included); start the nodes with 'up --no-router'")
+    rt.add_argument("config")
+    rt.set_defaults(func=cmd_router)
+
+    sec = sub.add_parser("secure", help="credentials for a secure stack").add_subparsers(
+        dest="secure_cmd", required=True)
+    si = sec.add_parser("init", help="a users file (a random password per node and outside "
+                        "user) and a CA and router certificate for TLS")
+    si.add_argument("dir")
+    si.add_argument("--host", action="append", default=None,
+                    help="a name or address the router's certificate is for (repeatable; "
+                    "default localhost and 127.0.0.1)")
+    si.add_argument("--no-tls", action="store_true", help="no certificates")
+    si.set_defaults(func=cmd_secure_init)
+
     node = sub.add_parser("node", help="run one node")
     node.add_argument("name")
     node.add_argument("--config", required=True)
@@ -421,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fremen-nav: config error: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, OSError, StorageError) as exc:
+    except (ValueError, OSError, StorageError, RuntimeError) as exc:
         logging.getLogger("fremen_nav").debug("failed", exc_info=True)
         print(f"fremen-nav: {exc}", file=sys.stderr)
         return 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -164,6 +165,36 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """Who may join the stack's Zenoh network, and what each may do.
+
+    Attributes:
+        users_file: ``user:password`` lines (Zenoh's usrpwd dictionary). The router
+            admits only these users; node ``N`` joins as user ``N`` with its line's
+            password; other users are outside identities (``observer``, ``operator``).
+        access_control: the router enforces the stack's access rules
+            (:mod:`nodes.runtime.security`): each key is written only by the nodes that
+            own it, e.g. ``{ns}/cmd_vel`` by the planner, ``{ns}/map/integrate`` by the
+            mapper; anything not granted is denied.
+        tls_ca_certificate: with TLS endpoints (``tls/host:port``), the CA every session
+            checks the router's certificate against.
+        tls_router_certificate, tls_router_private_key: the router's certificate chain
+            and key (PEM).
+    """
+
+    users_file: str
+    access_control: bool = True
+    tls_ca_certificate: str | None = None
+    tls_router_certificate: str | None = None
+    tls_router_private_key: str | None = None
+
+    def __post_init__(self) -> None:
+        pair = (self.tls_router_certificate, self.tls_router_private_key)
+        if (pair[0] is None) != (pair[1] is None):
+            raise ValueError("give both tls_router_certificate and tls_router_private_key")
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     """How a node reaches the others.
 
@@ -175,6 +206,7 @@ class ZenohConfig:
         multicast_scouting: off by default; the robot's network is not ours to flood.
         connect_timeout_s: how long a client waits for the router at start-up (the
             launcher starts nodes right after the router; a robot may boot in any order).
+        security: authentication and access control (None: an open loopback network).
     """
 
     mode: Literal["client", "peer"] = "client"
@@ -183,6 +215,7 @@ class ZenohConfig:
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
     connect_timeout_s: float = 30.0
+    security: SecurityConfig | None = None
 
     def endpoints(self) -> tuple[str, ...]:
         return self.connect or self.router_listen
@@ -217,6 +250,11 @@ class StackConfig:
             time anywhere in the config, in a query or on the command line means this
             zone, in every node.
         use_sim_time: nodes run on ``{ns}/clock``.
+        max_message_bytes: per key suffix (e.g. ``map``), the largest payload a node
+            accepts, overriding the key registry's limit.
+        stamp_window_s: (past, future): a sensor message (:attr:`keys.Topic.live`)
+            stamped more than this far behind or ahead of the node's clock is dropped;
+            null: no check (a replay of old data onto wall-clock nodes).
     """
 
     namespace: str = "robot"
@@ -226,6 +264,8 @@ class StackConfig:
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     nodes: dict[str, Any] = field(default_factory=dict)
+    max_message_bytes: dict[str, int] = field(default_factory=dict)
+    stamp_window_s: tuple[float, float] | None = (60.0, 5.0)
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
@@ -234,6 +274,11 @@ class StackConfig:
             raise ValueError(f"utc_offset_s {self.utc_offset_s} is not a time zone offset")
         if not ns or ns != ns.strip("/") or any(c in ns for c in "*$?#@ ") or "//" in ns:
             raise ValueError(f"namespace {ns!r} is not a valid Zenoh key prefix")
+        if any(v <= 0 for v in self.max_message_bytes.values()):
+            raise ValueError("max_message_bytes must be positive")
+        if self.stamp_window_s is not None and not all(
+                math.isfinite(v) and v > 0 for v in self.stamp_window_s):
+            raise ValueError("stamp_window_s must be two positive numbers of seconds")
 
     def node_section(self, name: str) -> dict[str, Any]:
         raw = self.nodes.get(name)

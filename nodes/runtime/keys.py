@@ -10,13 +10,27 @@ from dataclasses import dataclass
 
 from nodes.runtime.messages import own_type
 
+#: The largest payload a node takes on a key unless the key says otherwise: far above
+#: any scan, pose or status, far below what would let one sample exhaust a node's memory.
+DEFAULT_MAX_BYTES = 1 << 20
+#: Grids: a 48M-cell building at 5 cm (8000 x 6000) with room to spare.
+GRID_MAX_BYTES = 64 << 20
+
 
 @dataclass(frozen=True)
 class Topic:
-    """A published key and the one message type allowed on it."""
+    """A published key and the one message type allowed on it.
+
+    Attributes:
+        max_bytes: a larger payload is dropped undecoded (``oversize``).
+        live: a sensor stream stamped with the time of its measurement, which a node
+            drops when the stamp is far from its clock (``StackConfig.stamp_window_s``).
+    """
 
     suffix: str
     msgtype: str
+    max_bytes: int = DEFAULT_MAX_BYTES
+    live: bool = False
 
     def key(self, ns: str) -> str:
         return f"{ns}/{self.suffix}"
@@ -32,30 +46,31 @@ class Service:
     suffix: str
     request_type: str | None
     reply_type: str
+    max_bytes: int = DEFAULT_MAX_BYTES
 
     def key(self, ns: str) -> str:
         return f"{ns}/{self.suffix}"
 
 
-SCAN = Topic("scan", "sensor_msgs/msg/LaserScan")
-ODOM = Topic("odom", "nav_msgs/msg/Odometry")
+SCAN = Topic("scan", "sensor_msgs/msg/LaserScan", live=True)
+ODOM = Topic("odom", "nav_msgs/msg/Odometry", live=True)
 CMD_VEL = Topic("cmd_vel", "geometry_msgs/msg/Twist")
 BATTERY = Topic("battery", "sensor_msgs/msg/BatteryState")
 BASE_STATE = Topic("base/state", own_type("BaseState"))
-POSE = Topic("pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
-PARTICLES = Topic("particles", "geometry_msgs/msg/PoseArray")
+POSE = Topic("pose", "geometry_msgs/msg/PoseWithCovarianceStamped", live=True)
+PARTICLES = Topic("particles", "geometry_msgs/msg/PoseArray", 16 << 20, live=True)
 INITIAL_POSE = Topic("initialpose", "geometry_msgs/msg/PoseWithCovarianceStamped")
-MAP = Topic("map", "nav_msgs/msg/OccupancyGrid")
-PATROL_MAP = Topic("patrol_map", "nav_msgs/msg/OccupancyGrid")
+MAP = Topic("map", "nav_msgs/msg/OccupancyGrid", GRID_MAX_BYTES)
+PATROL_MAP = Topic("patrol_map", "nav_msgs/msg/OccupancyGrid", GRID_MAX_BYTES)
 GOAL = Topic("goal", "geometry_msgs/msg/PoseStamped")
-PLAN = Topic("plan", "nav_msgs/msg/Path")
+PLAN = Topic("plan", "nav_msgs/msg/Path", 16 << 20)
 NAV_STATUS = Topic("nav/status", own_type("NavStatus"))
 PATROL_STATE = Topic("patrol/state", own_type("PatrolState"))
 PATROL_REPORT = Topic("patrol/report", own_type("PatrolReport"))
 MAP_EVENTS = Topic("map/events", own_type("IntegrationResult"))
 ROSOUT = Topic("rosout", "rcl_interfaces/msg/Log")
 CLOCK = Topic("clock", "rosgraph_msgs/msg/Clock")
-GROUND_TRUTH = Topic("ground_truth", "geometry_msgs/msg/PoseStamped")
+GROUND_TRUTH = Topic("ground_truth", "geometry_msgs/msg/PoseStamped", live=True)
 
 #: A goal on ``{ns}/goal`` whose header frame is this cancels the current goal.
 CANCEL_FRAME = "cancel"
@@ -64,7 +79,8 @@ CANCEL_FRAME = "cancel"
 DOCK_FRAME = "dock"
 
 MAP_PREDICT = Service("map/predict", None, "nav_msgs/msg/OccupancyGrid")
-MAP_INTEGRATE = Service("map/integrate", "nav_msgs/msg/OccupancyGrid", own_type("IntegrationResult"))
+MAP_INTEGRATE = Service("map/integrate", "nav_msgs/msg/OccupancyGrid", own_type("IntegrationResult"),
+                        GRID_MAX_BYTES)
 
 TOPICS: tuple[Topic, ...] = (
     SCAN, ODOM, CMD_VEL, BATTERY, BASE_STATE, POSE, PARTICLES, INITIAL_POSE, MAP,
@@ -81,6 +97,11 @@ def liveliness_key(ns: str, node_name: str) -> str:
 
 def liveliness_pattern(ns: str) -> str:
     return f"{ns}/@node/*"
+
+
+def stats_key(ns: str, node_name: str) -> str:
+    """The queryable each node answers with its counters as JSON (:meth:`Node.stats`)."""
+    return f"{ns}/@node/{node_name}/stats"
 
 
 def topic_for_suffix(suffix: str) -> Topic | None:

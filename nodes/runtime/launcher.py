@@ -87,7 +87,8 @@ class Launcher:
 
     def start(self) -> None:
         if self.with_router:
-            self.router = open_router(self.stack.zenoh.router_listen)
+            self.router = open_router(self.stack.zenoh.router_listen, self.stack.zenoh.security,
+                                      self.stack.namespace)
             log.info("router listening on %s", ", ".join(self.stack.zenoh.router_listen))
         for child in self.children:
             self._spawn(child)
@@ -156,6 +157,27 @@ class Launcher:
             self.shutdown()
 
 
+def observer_identity(stack: StackConfig) -> str | None:
+    """The identity an outside, read-only client of ``stack`` joins as: ``observer``
+    on a secure stack, none on an open one."""
+    return "observer" if stack.zenoh.security is not None else None
+
+
+def run_router(config_path: str | Path) -> None:
+    """``fremen-nav router CONFIG``: only the stack's router (with its security), until
+    SIGINT or SIGTERM; the nodes run elsewhere (``fremen-nav up --no-router``)."""
+    stack = load_stack(config_path)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    router = open_router(stack.zenoh.router_listen, stack.zenoh.security, stack.namespace)
+    log.info("router listening on %s", ", ".join(stack.zenoh.router_listen))
+    try:
+        stop.wait()
+    finally:
+        router.close()
+
+
 @contextlib.contextmanager
 def stack_process(
     config_path: str | Path, wait_for: list[str], log: Any = None, timeout_s: float = 60.0
@@ -172,7 +194,7 @@ def stack_process(
     proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config_path)],
                             stdout=out, stderr=subprocess.STDOUT if log is not None else out)
     try:
-        session = zenoh.open(zenoh_config(stack.zenoh))
+        session = zenoh.open(zenoh_config(stack.zenoh, identity=observer_identity(stack)))
         try:
             wait_for_nodes(session, stack.namespace, wait_for, timeout_s=timeout_s)
             yield session

@@ -12,6 +12,7 @@ import collections
 import json
 import logging
 import math
+import os
 import queue
 import signal
 import threading
@@ -22,8 +23,8 @@ from typing import Any
 import zenoh
 
 from fremen.localisation.events import Outputs
-from nodes.runtime import keys, messages, rosout
-from nodes.runtime.config import StackConfig, ZenohConfig
+from nodes.runtime import keys, messages, rosout, security
+from nodes.runtime.config import SecurityConfig, StackConfig, ZenohConfig
 from nodes.runtime.inputs import Mailbox
 from nodes.runtime.robot import RobotDescription, load_robot
 from nodes.runtime.timebase import parse_time
@@ -41,8 +42,13 @@ def zenoh_config(
     mode: str | None = None,
     connect: tuple[str, ...] | None = None,
     listen: tuple[str, ...] | None = None,
+    identity: str | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config for loopback/LAN use: explicit endpoints, no multicast scouting."""
+    """A Zenoh config for loopback/LAN use: explicit endpoints, no multicast scouting.
+
+    With ``zc.security``, the session authenticates as ``identity`` (a node's name, or an
+    outside user of the users file) and trusts the configured CA on TLS endpoints.
+    """
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode or zc.mode))
     cfg.insert_json5("connect/endpoints", json.dumps(list(zc.endpoints() if connect is None else connect)))
@@ -50,16 +56,25 @@ def zenoh_config(
     cfg.insert_json5("scouting/multicast/enabled", json.dumps(bool(zc.multicast_scouting)))
     ms = int(zc.connect_timeout_s * 1000)
     cfg.insert_json5("connect/timeout_ms", f"{{router: -1, peer: -1, client: {ms}}}")
+    if zc.security is not None:
+        for path, value in security.client_settings(zc.security, identity):
+            cfg.insert_json5(path, json.dumps(value))
     return cfg
 
 
-def open_router(endpoints: tuple[str, ...]) -> zenoh.Session:
-    """An embedded router: a Zenoh session in router mode listening on ``endpoints``."""
+def open_router(endpoints: tuple[str, ...], secure: SecurityConfig | None = None,
+                ns: str = "robot") -> zenoh.Session:
+    """A router: a Zenoh session in router mode listening on ``endpoints``; with
+    ``secure``, admitting only the users of its users file, under the stack's access
+    rules for namespace ``ns``."""
     cfg = zenoh.Config()
     cfg.insert_json5("mode", '"router"')
     cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints)))
     cfg.insert_json5("connect/endpoints", "[]")
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    if secure is not None:
+        for path, value in security.router_settings(secure, ns):
+            cfg.insert_json5(path, json.dumps(value))
     return zenoh.open(cfg)
 
 
@@ -80,19 +95,28 @@ class ServiceError(RuntimeError):
 
 
 class DropCounter:
-    """Counts dropped inputs by reason and logs the first of each and every 100th."""
+    """Counts dropped inputs by reason (and by key, when given) and logs the first of
+    each reason on each key, and every 100th."""
 
     def __init__(self, log: logging.Logger) -> None:
         self._log = log
         self._lock = threading.Lock()
         self.counts: collections.Counter[str] = collections.Counter()
+        #: (reason, key) -> count, for drops of a subscribed key's samples.
+        self.by_key: collections.Counter[tuple[str, str]] = collections.Counter()
+        #: The key whose sample the calling thread is handling, if any: a handler's own
+        #: drops are counted against it.
+        self.handling = threading.local()
 
-    def drop(self, reason: str, detail: str = "") -> None:
+    def drop(self, reason: str, detail: str = "", key: str | None = None) -> None:
+        key = key or getattr(self.handling, "key", None)
         with self._lock:
             self.counts[reason] += 1
-            n = self.counts[reason]
+            self.by_key[(reason, key or "")] += 1
+            n = self.by_key[(reason, key or "")]
         if n == 1 or n % 100 == 0:
-            self._log.warning("dropped input (%s, %d so far): %s", reason, n, detail)
+            self._log.warning("dropped input (%s, %d so far%s): %s", reason, n,
+                              f" on {key}" if key else "", detail)
 
 
 class TypedPublisher:
@@ -153,7 +177,11 @@ class Node:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
-        self.session = zenoh.open(zenoh_config(stack.zenoh))
+        self.session = zenoh.open(zenoh_config(stack.zenoh, identity=name))
+        self._started = time.monotonic()
+        #: The keys this node subscribes to, and its inboxes (for :meth:`stats`).
+        self.subscribed: list[str] = []
+        self._mailboxes: dict[str, Mailbox[Any]] = {}
         self._sim_time: float | None = None
         self._tick = threading.Condition()
         #: This node's log records on ``{ns}/rosout`` (the recorder keeps them).
@@ -226,24 +254,36 @@ class Node:
         if msgtype is not None and msgtype != topic.msgtype:
             raise TypeError(f"{topic.key(self.ns)} carries {topic.msgtype}, not {msgtype}")
         key = topic.key(self.ns)
+        limit = self.stack.max_message_bytes.get(topic.suffix, topic.max_bytes)
+        window = self.stack.stamp_window_s if topic.live else None
 
         def on_sample(sample: Any) -> None:
             schema = schema_of(sample.encoding)
             if schema is not None and schema != topic.msgtype:
-                self.drops.drop("wrong_type", f"{key}: got {schema}")
+                self.drops.drop("wrong_type", f"got {schema}", key)
+                return
+            size = len(sample.payload)
+            if size > limit:
+                self.drops.drop("oversize", f"{size} bytes, the limit is {limit}", key)
                 return
             try:
                 msg = messages.decode(sample.payload.to_bytes(), topic.msgtype)
             except messages.MessageError as exc:
-                self.drops.drop("malformed", f"{key}: {exc}")
+                self.drops.drop("malformed", str(exc), key)
                 return
+            if window is not None and self.clock_ready and not self._stamp_ok(msg, window, key):
+                return
+            self.drops.handling.key = key
             try:
                 callback(msg)
             except Exception as exc:
-                self.drops.drop("handler_error", f"{key}: {exc!r}")
+                self.drops.drop("handler_error", repr(exc), key)
                 self.log.exception("handler for %s failed", key)
+            finally:
+                self.drops.handling.key = None
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.subscribed.append(key)
         if latched:
             def fetch() -> None:
                 for reply in self.session.get(key, timeout=2.0):
@@ -251,6 +291,20 @@ class Node:
                         on_sample(reply.ok)
 
             self.spawn(fetch, name=f"latched-{topic.suffix}")
+
+    def _stamp_ok(self, msg: Any, window: tuple[float, float], key: str) -> bool:
+        """Whether a sensor message's stamp is within ``window`` = (past, future) s of
+        the node's clock; a stale or future one is counted and dropped, because one
+        sample stamped in the future would make every later one look out of order."""
+        t = messages.stamp_to_s(msg.header.stamp)
+        now = self.now()
+        if t < now - window[0]:
+            self.drops.drop("stale_stamp", f"stamped {now - t:.1f} s before the clock", key)
+            return False
+        if t > now + window[1]:
+            self.drops.drop("future_stamp", f"stamped {t - now:.1f} s after the clock", key)
+            return False
+        return True
 
     # ------------------------------------------------------------------ services
     def serve(
@@ -300,6 +354,10 @@ class Node:
             if service.request_type is not None:
                 if query.payload is None:
                     raise ValueError(f"{key} needs a {service.request_type} payload")
+                limit = self.stack.max_message_bytes.get(service.suffix, service.max_bytes)
+                if len(query.payload) > limit:
+                    raise ValueError(f"{key}: the request has {len(query.payload)} bytes, "
+                                     f"the limit is {limit}")
                 schema = schema_of(query.encoding) if query.encoding is not None else None
                 if schema is not None and schema != service.request_type:
                     raise ValueError(f"{key} takes {service.request_type}, got {schema}")
@@ -308,7 +366,7 @@ class Node:
             # Encoding can fail too (e.g. a stamp beyond CDR's int32 seconds).
             payload = messages.encode(reply, service.reply_type)
         except ValueError as exc:
-            self.drops.drop("bad_request", f"{key}: {exc}")
+            self.drops.drop("bad_request", str(exc), key)
             query.reply_err(str(exc).encode(), encoding=zenoh.Encoding.TEXT_PLAIN)
             return
         except Exception as exc:
@@ -423,8 +481,18 @@ class Node:
             if not box.put(msg):
                 self.drops.drop("overflow", f"{topic.key(self.ns)}: inbox full")
 
+        key = topic.key(self.ns)
+
+        def handle(msg: Any) -> None:
+            self.drops.handling.key = key
+            try:
+                handler(msg)
+            finally:
+                self.drops.handling.key = None
+
         self.subscribe(topic, put, latched=latched)
-        self.consume(box, handler, name or f"inbox-{topic.suffix}")
+        self.consume(box, handle, name or f"inbox-{topic.suffix}")
+        self._mailboxes[topic.key(self.ns)] = box
         return box
 
     # ------------------------------------------------------------------ life cycle
@@ -456,9 +524,35 @@ class Node:
         peer that waits for the token never queries a half-built node.
         """
         if self._token is None:
+            self._declared.append(self.session.declare_queryable(
+                keys.stats_key(self.ns, self.name), self._answer_stats))
             key = keys.liveliness_key(self.ns, self.name)
             self._token = self.session.liveliness().declare_token(key)
             self.log.info("running as %s", key)
+
+    def stats(self) -> dict[str, Any]:
+        """This node's counters: drops by reason and by (reason, key), the keys it
+        subscribes to, messages its inboxes skipped, resident memory and uptime."""
+        import psutil
+
+        with self.drops._lock:
+            counts = dict(self.drops.counts)
+            by_key = [{"reason": r, "key": k, "count": n} for (r, k), n in self.drops.by_key.items()]
+        return {
+            "node": self.name, "pid": os.getpid(),
+            "rss_bytes": int(psutil.Process().memory_info().rss),
+            "uptime_s": time.monotonic() - self._started,
+            "drops": counts, "drops_by_key": by_key, "subscribed": list(self.subscribed),
+            "inbox_replaced": {k: box.replaced for k, box in self._mailboxes.items()},
+        }
+
+    def _answer_stats(self, query: zenoh.Query) -> None:
+        try:
+            body = json.dumps(self.stats()).encode()
+        except Exception as exc:  # a reply must always go out; psutil may fail in a jail
+            query.reply_err(f"no stats: {exc!r}".encode())
+            return
+        query.reply(query.key_expr, body, encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def close(self) -> None:
         self._stop.set()
