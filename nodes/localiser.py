@@ -10,12 +10,19 @@ Scans are handled on one worker; when it falls behind only the newest waiting sc
 kept (``scans_skipped`` counts the others), because odometry carries the motion across a
 skipped scan anyway. Maps are turned into likelihood fields on another worker, so that a
 large map does not hold up the scans.
+
+With ``pose_path``, the last published pose is kept on disk, so that a localiser that
+dies and is restarted by the launcher starts from where the robot was, not from the
+configured ``initial_pose``, without anyone sending an initial pose again.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import threading
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +30,7 @@ import numpy as np
 
 from fremen.localisation.localiser import Localiser, LocaliserConfig, StampedPose
 from fremen.localisation.mcl import ros_pose_covariance
+from fremen.storage import StorageError, atomic_write_bytes
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
 from nodes.runtime.inputs import MAP_FRAMES, geometry_of_grid, odom_sample, pose_of, scan_of
@@ -38,15 +46,42 @@ class LocaliserNodeConfig(LocaliserConfig):
         odom_wait_s: wait this long for odometry stamped at or after a scan (it may
             arrive after the scan), then use the latest at or before the scan.
         seed: the filter's random seed (None: from the OS).
+        pose_path: where the last published pose is kept (JSON: x_m, y_m, yaw_rad, the
+            3 x 3 covariance, the stamp), written atomically at most every
+            ``pose_save_period_s`` of wall time; at start an existing file replaces
+            ``initial_pose`` (delete it to start from ``initial_pose``). None: not kept.
+        pose_save_period_s: wall seconds between saves of the pose.
     """
 
     odom_wait_s: float = 0.1
     seed: int | None = None
+    pose_path: str | None = None
+    pose_save_period_s: float = 1.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.odom_wait_s < 0:
             raise ValueError("odom_wait_s must be >= 0")
+        if not self.pose_save_period_s > 0:
+            raise ValueError("pose_save_period_s must be > 0")
+
+
+def read_saved_pose(path: str | Path) -> tuple[np.ndarray, np.ndarray, float]:
+    """(pose (x_m, y_m, yaw_rad), 3 x 3 covariance, stamp_s) from a ``pose_path`` file.
+
+    Raises:
+        ValueError: naming the file and what is wrong with it.
+    """
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        pose = np.asarray(doc["pose"], dtype=float).reshape(3)
+        cov = np.asarray(doc["covariance"], dtype=float).reshape(3, 3)
+        t = float(doc["t_s"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a saved pose ({exc})") from None
+    if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(cov)) and math.isfinite(t)):
+        raise ValueError(f"{path}: the saved pose is not finite")
+    return pose, cov, t
 
 
 class LocaliserNode(Node):
@@ -60,8 +95,28 @@ class LocaliserNode(Node):
         self.particles_pub = self.publisher(keys.PARTICLES)
         self.subscribe(keys.ODOM, self.on_odom)
         self.subscribe(keys.INITIAL_POSE, self.on_initial_pose)
+        self._saved_at = -math.inf
+        self._resume()
         self._scans = self.inbox(keys.SCAN, self.on_scan, name="filter")
         self.inbox(keys.MAP, self.on_map, latched=True, name="field")
+
+    def _resume(self) -> None:
+        """Start from the pose kept in ``pose_path``, if there is one. Its covariance
+        grows by the configured initial spread: the robot may have moved a little while
+        no localiser ran."""
+        path = self.cfg.pose_path
+        if path is None or not Path(path).exists():
+            return
+        try:
+            pose, cov, t = read_saved_pose(path)
+        except ValueError as exc:
+            self.log.warning("%s; starting from the configured initial pose", exc)
+            return
+        spread = np.diag(np.square(np.asarray(self.cfg.initial_std, dtype=float)))
+        with self._lock:
+            out = self.core.on_initial_pose(pose, cov + spread)
+        self.report(out)
+        self.log.info("resumed from the pose saved at %.1f in %s", t, path)
 
     @property
     def scans_skipped(self) -> int:
@@ -122,6 +177,21 @@ class LocaliserNode(Node):
         )
         self.pose_pub.put(m.msg_class("geometry_msgs/msg/PoseWithCovarianceStamped")(
             header=m.header(p.t_s, "map"), pose=pwc))
+        self.save_pose(p)
+
+    def save_pose(self, p: StampedPose) -> None:
+        if self.cfg.pose_path is None:
+            return
+        now = time.monotonic()
+        if now - self._saved_at < self.cfg.pose_save_period_s:
+            return
+        self._saved_at = now
+        doc = {"pose": [float(v) for v in p.pose],
+               "covariance": np.asarray(p.covariance, float)[:3, :3].tolist(), "t_s": p.t_s}
+        try:
+            atomic_write_bytes(self.cfg.pose_path, json.dumps(doc).encode())
+        except StorageError as exc:
+            self.drops.drop("pose_not_saved", str(exc))
 
     def publish_particles(self, t: float, particles: np.ndarray) -> None:
         m = messages

@@ -179,11 +179,17 @@ def test_state_survives_a_restart(tmp_path, endpoint):
             np.testing.assert_array_equal(pred, before)
 
 
-def test_predict_far_outside_int32_time_is_refused_and_the_service_lives_on(server):
-    session, _, _ = server
+def test_bad_predict_parameters_get_an_error_naming_them_and_the_service_lives_on(server):
+    session, proc, _ = server
     assert call(session, "t", keys.MAP_INTEGRATE, request=grid_msg(office(T0), T0)).accepted
-    with pytest.raises(ServiceError, match="int32"):
-        call(session, "t", keys.MAP_PREDICT, {"t": "1e10"})
+    for params, reason in (({"t": "1e10"}, "int32"), ({"t": "soon"}, "t:"),
+                           ({"t": "inf"}, "finite"), ({"order": "two"}, "order must be"),
+                           ({"order": "-3"}, "order must be within"),
+                           ({"model": "magic"}, "model must be"),
+                           ({"when": "1"}, "unknown parameter")):
+        with pytest.raises(ServiceError, match=reason):
+            call(session, "t", keys.MAP_PREDICT, {"t": f"{T0:.0f}"} | params)
+    assert proc.poll() is None
     assert messages.grid_of(call(session, "t", keys.MAP_PREDICT, {"t": f"{T0:.0f}"}))[0].shape == SHAPE
 
 

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from nodes.bench import fuzz
-from nodes.runtime import config, keys, messages, registry
+from nodes.runtime import config, keys, messages
 
 TARGETS = {t.name: t for t in fuzz.targets()}
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -21,7 +21,9 @@ def test_every_topic_and_service_type_and_every_node_config_is_a_target():
         x for s in keys.SERVICES for x in (s.request_type, s.reply_type) if x}
     assert {f"messages.decode {t}" for t in types} <= set(TARGETS)
     assert {f"config.from_mapping {c.__name__}" for c in fuzz.config_classes()} <= set(TARGETS)
-    assert len(fuzz.config_classes()) == len(registry.NODES) + 1
+    assert {c.__name__ for c in fuzz.config_classes()} == {
+        "StackConfig", "MapServerConfig", "SimNodeConfig", "DriverConfig", "LocaliserNodeConfig",
+        "MapperNodeConfig", "PlannerConfig", "PatrolNodeConfig", "RecorderNodeConfig"}
 
 
 @pytest.mark.parametrize("name", sorted(n for n in TARGETS if n.startswith("messages.")))

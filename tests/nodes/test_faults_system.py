@@ -1,0 +1,135 @@
+"""Live faults on the real stack: ``fremen-nav up`` (the launcher, which restarts a node
+that dies) with sim, driver, map server, localiser and planner as separate processes on
+loopback; a node is killed with SIGKILL, as a crash or the OOM killer would.
+
+The simulated base's own command timeout is long (30 s), so only the driver's watchdog can
+stop the robot when the planner dies.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+import zenoh
+
+from nodes.apps.demo import seed_floor_plan
+from nodes.localiser import read_saved_pose
+from nodes.runtime.config import load_stack
+from nodes.runtime.node import free_tcp_port, wait_for_nodes, zenoh_config
+from tests.helpers import REPO, wait_until
+from tests.nodes.faults import Probe, up
+
+pytestmark = pytest.mark.system
+
+NS = "f"
+START = (5.0, 9.75, 0.0)  # the corridor, facing +x
+NAMES = ["sim", "driver", "map_server", "localiser", "planner"]
+FOLLOWING, SUCCEEDED = 2, 4
+WATCHDOG_S = 0.5
+DECEL_MPS2 = 1.0
+SLACK_S = 0.6  # process scheduling on a loaded 2-core machine
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Probe, Path]]:
+    tmp = tmp_path_factory.mktemp("faults")
+    can_port, laser_port = free_tcp_port(), free_tcp_port()
+    doc: dict[str, Any] = {
+        "namespace": NS, "use_sim_time": True, "log_level": "info",
+        "zenoh": {"router_listen": [f"tcp/127.0.0.1:{free_tcp_port()}"]},
+        "nodes": {
+            "sim": {"world_path": str(REPO / "configs" / "office.yaml"),
+                    "start_time": "2016-03-09T10:00:00", "start_pose": list(START),
+                    "real_time_factor": 1.0, "can_port": can_port, "laser_port": laser_port,
+                    "cmd_timeout_s": 30.0},
+            "driver": {"can": {"interface": "socketcand", "port": can_port},
+                       "laser": {"port": laser_port, "range_max_m": 10.0, "skip": 3}},
+            "map_server": {"grid_path": str(tmp / "office.fremen"),
+                           "seed_map_yaml": str(seed_floor_plan(tmp)),
+                           "seed_time": "2016-03-09T09:00:00", "publish_period_s": 0.0},
+            "localiser": {"initial_pose": list(START), "initial_std": [0.05, 0.05, 0.03],
+                          "particles_period_s": -1.0, "seed": 0,
+                          "pose_path": str(tmp / "localiser.pose")},
+            "planner": {"ompl_seed": 1},
+        },
+    }
+    config = tmp / "stack.yaml"
+    config.write_text(yaml.safe_dump(doc))
+    stack = load_stack(config)
+    with up(config, tmp / "stack.log"):
+        session = zenoh.open(zenoh_config(stack.zenoh))
+        probe = Probe(session, NS)
+        try:
+            wait_for_nodes(session, NS, NAMES, timeout_s=90)
+            wait_until(lambda: probe.get("pose") is not None, 60, "a first pose")
+            yield probe, tmp
+        finally:
+            probe.close()
+            session.close()
+
+
+def _status(probe: Probe, goal_id: str, state: int) -> bool:
+    with probe.lock:
+        return any(s.goal_id == goal_id and int(s.state) == state for s in probe.statuses)
+
+
+def _dist(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def test_killed_planner_the_watchdog_stops_the_base_and_the_launcher_restarts_it(live):
+    probe, _ = live
+    goal = probe.goal(15.0, 9.75, 0.0)
+    wait_until(lambda: _status(probe, goal, FOLLOWING), 60, "the planner following its plan")
+    with probe.lock:
+        probe.speeds.clear()
+    wait_until(lambda: any(v > 0.2 for _, v in probe.speeds), 30, "the robot under way")
+    pid = probe.pid("planner")
+    t_kill = probe.sim_time()
+    os.kill(pid, signal.SIGKILL)
+
+    def stopped() -> bool:
+        with probe.lock:
+            return any(t > t_kill and v < 1e-3 for t, v in probe.speeds)
+
+    wait_until(stopped, 30, "the wheels at rest")
+    with probe.lock:
+        after = [(t - t_kill, v) for t, v in probe.speeds if t > t_kill]
+    v0 = after[0][1]
+    rest = next(dt for dt, v in after if v < 1e-3)
+    print(f"planner killed at {v0:.2f} m/s: wheels at rest {rest:.2f} s (sim) after the kill")
+    # The last command went out up to one control period before the kill: the watchdog
+    # zeroes the command 0.5 s after it, then the base brakes at 1 m/s^2.
+    assert rest <= WATCHDOG_S + v0 / DECEL_MPS2 + SLACK_S, after[:40]
+    new = probe.wait_restarted("planner", pid)
+    assert new != pid
+    # The new planner takes goals again: the robot gets where it was sent.
+    wait_for_nodes(probe.session, NS, ["planner"], timeout_s=30)
+    goal = probe.goal(9.0, 9.75, 0.0)
+    wait_until(lambda: _status(probe, goal, SUCCEEDED), 60, "the goal reached after the restart")
+
+
+def test_killed_localiser_resumes_from_its_last_pose(live):
+    probe, tmp = live
+    # Away from the configured initial pose, so that resuming from it would be wrong.
+    goal = probe.goal(11.0, 9.75, 0.0)
+    wait_until(lambda: _status(probe, goal, SUCCEEDED), 60, "the robot moved")
+    wait_until(lambda: probe.stats("localiser") is not None, 10, "the localiser")
+    saved, _, _ = read_saved_pose(tmp / "localiser.pose")
+    truth = probe.truth_xy()
+    assert _dist(truth, START[:2]) > 3.0
+    wait_until(lambda: _dist(tuple(read_saved_pose(tmp / "localiser.pose")[0][:2]), truth)
+               < 0.2, 10, "the saved pose where the robot is")
+    pid = probe.pid("localiser")
+    n = probe.count("pose")
+    os.kill(pid, signal.SIGKILL)
+    probe.wait_restarted("localiser", pid)
+    wait_until(lambda: probe.count("pose") > n + 20, 60, "poses from the new localiser")
+    assert _dist(probe.pose_xy(), probe.truth_xy()) < 0.2, (probe.pose_xy(), probe.truth_xy())
