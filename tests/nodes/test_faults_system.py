@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 import os
 import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -24,7 +26,7 @@ from nodes.localiser import read_saved_pose
 from nodes.runtime.config import load_stack
 from nodes.runtime.node import free_tcp_port, wait_for_nodes, zenoh_config
 from tests.helpers import REPO, wait_until
-from tests.nodes.faults import Probe, up
+from tests.nodes.faults import Probe, stop, up
 
 pytestmark = pytest.mark.system
 
@@ -133,3 +135,42 @@ def test_killed_localiser_resumes_from_its_last_pose(live):
     probe.wait_restarted("localiser", pid)
     wait_until(lambda: probe.count("pose") > n + 20, 60, "poses from the new localiser")
     assert _dist(probe.pose_xy(), probe.truth_xy()) < 0.2, (probe.pose_xy(), probe.truth_xy())
+
+
+def test_a_restarted_router_is_rejoined_and_traffic_resumes(tmp_path):
+    can_port, laser_port = free_tcp_port(), free_tcp_port()
+    doc = {"namespace": "r", "use_sim_time": True,
+           "zenoh": {"router_listen": [f"tcp/127.0.0.1:{free_tcp_port()}"]},
+           "nodes": {"sim": {"world_path": str(REPO / "configs" / "office.yaml"),
+                             "start_pose": list(START), "can_port": can_port,
+                             "laser_port": laser_port},
+                     "driver": {"can": {"interface": "socketcand", "port": can_port},
+                                "laser": {"port": laser_port, "range_max_m": 10.0}}}}
+    config = tmp_path / "stack.yaml"
+    config.write_text(yaml.safe_dump(doc))
+    stack = load_stack(config)
+    log = tmp_path / "stack.log"
+    router = subprocess.Popen([sys.executable, "-m", "nodes.cli", "router", str(config)],
+                              cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with up(config, log, "--no-router"):
+            session = zenoh.open(zenoh_config(stack.zenoh))
+            probe = Probe(session, "r")
+            try:
+                wait_for_nodes(session, "r", ["sim", "driver"], timeout_s=60)
+                pids = {n: probe.pid(n) for n in ("sim", "driver")}
+                wait_until(lambda: probe.count("odom") > 10, 30, "odometry")
+                router.kill()
+                router.wait()
+                n = probe.count("odom")
+                router = subprocess.Popen(
+                    [sys.executable, "-m", "nodes.cli", "router", str(config)], cwd=REPO,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                # Everyone, this probe included, finds the new router by itself.
+                wait_until(lambda: probe.count("odom") > n + 50, 60, "odometry again")
+                assert {n: probe.pid(n) for n in ("sim", "driver")} == pids
+            finally:
+                probe.close()
+                session.close()
+    finally:
+        stop(router)
