@@ -129,6 +129,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                inject_failure=faults))
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from nodes.apps.soak import SoakConfig, run_soak
+
+    return run_soak(SoakConfig(out=Path(args.out), days=args.days,
+                               patrols_per_day=args.patrols_per_day, seed=args.seed,
+                               real_time_factor=args.rtf,
+                               sample_period_s=args.sample_period_s))
+
+
 def cmd_map_import(args: argparse.Namespace) -> int:
     from fremen import mapio
     from fremen.grid import FremenGrid
@@ -364,6 +373,17 @@ def build_parser() -> argparse.ArgumentParser:
                       help="build this patrol's map at a knocked pose (N, or "
                       "N:dx_m,dy_m,dyaw_deg; default 0.5 m and 10 deg); repeatable")
     demo.set_defaults(func=cmd_demo)
+
+    soak = sub.add_parser("soak", help="the demo's stack for days of simulated time: memory "
+                          "per node, patrols, drops and stalls (a table and soak.json)")
+    soak.add_argument("--out", default="out/soak")
+    soak.add_argument("--days", type=int, default=30)
+    soak.add_argument("--patrols-per-day", type=int, default=4)
+    soak.add_argument("--seed", type=int, default=0)
+    soak.add_argument("--rtf", type=float, default=12.0)
+    soak.add_argument("--sample-period-s", type=float, default=5.0,
+                      help="wall seconds between two rounds of node stats")
+    soak.set_defaults(func=cmd_soak)
 
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)
     imp = mp.add_parser("import", help="seed a grid from a ROS map_server PGM+YAML")
