@@ -99,7 +99,7 @@ class PatrolNode(Node):
 
     def on_nav(self, msg: Any) -> None:
         status = NavStatusIn(str(msg.goal_id), int(msg.state), str(msg.failure),
-                             int(msg.recoveries))
+                             int(msg.recoveries), messages.stamp_to_s(msg.header.stamp))
         with self._lock:
             self._status = status
 

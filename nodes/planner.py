@@ -161,9 +161,12 @@ class PlannerNode(Node):
             events, self._events = self._events, NavEvents()
             pose = self._tracker.pose()
             scan = self._current_scan()
+            scan_t = None if self._scan is None else self._scan[0]
         if events.goal is not None:
             self.log.info("goal %s: (%.2f, %.2f, %.2f)", events.goal[0], *events.goal[1])
-        out = self.link.step(now, pose, scan, self._odom, events, self._docked)
+        out = self.link.step(now, pose, scan, self._odom, events, self._docked, scan_t)
+        if out.step.changed and out.step.message.startswith("holding"):
+            self.log.warning("goal %s: %s", out.step.goal_id, out.step.message)
         step, hdr = out.step, messages.header(now, "map")
         if step.plan is not None:
             ps = messages.msg_class("geometry_msgs/msg/PoseStamped")

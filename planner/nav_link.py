@@ -23,7 +23,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -76,6 +76,9 @@ class PlannerConfig:
         status_period_s: republish ``nav/status`` this often (s of the node's clock).
         odom_max_age_s: an odometry velocity older than this (s) is not used; the last
             command is used instead.
+        scan_max_age_s: while a goal is being followed, a robot whose newest scan is
+            older than this (s; a silent laser) is held still, and ``nav/status`` says
+            so, until scans come again (<= 0: never held).
     """
 
     costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.08))
@@ -91,6 +94,7 @@ class PlannerConfig:
     straight: StraightMoveConfig = field(default_factory=StraightMoveConfig)
     status_period_s: float = 0.5
     odom_max_age_s: float = 0.5
+    scan_max_age_s: float = 1.0
 
 
 def build(config: PlannerConfig, robot: RobotModel, dock_pose: Pose2D | None = None,
@@ -106,7 +110,8 @@ def build(config: PlannerConfig, robot: RobotModel, dock_pose: Pose2D | None = N
                         straight=config.straight, robot_radius_m=robot.radius_m,
                         dock_pose=dock_pose, dock_tolerance_m=dock_tolerance_m),
         config.global_planner, config.controller, robot)
-    link = NavLink(nav, NavLinkConfig(config.status_period_s, config.odom_max_age_s))
+    link = NavLink(nav, NavLinkConfig(config.status_period_s, config.odom_max_age_s,
+                                      scan_max_age_s=config.scan_max_age_s))
     return link, MapIntake(config.costmap, robot,
                            lambda: plugins.global_planner(config.global_planner, robot))
 
@@ -155,11 +160,14 @@ class NavLinkConfig:
     status_period_s: republish ``nav/status`` this often (s).
     odom_max_age_s: an odometry velocity older than this is not used (s).
     zero_commands: zero ``cmd_vel`` sent when a goal ends.
+    scan_max_age_s: hold the robot while the newest scan is older than this (s;
+        <= 0: never).
     """
 
     status_period_s: float = 0.5
     odom_max_age_s: float = 0.5
     zero_commands: int = 3
+    scan_max_age_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -190,6 +198,30 @@ class NavLink:
         self._last_cmd = (0.0, 0.0)
         self._zeros_left = 0
         self._last_status = -math.inf
+        self._last_step: NavStep | None = None
+        self._held = False
+
+    def _hold(self, now_s: float, scan_t_s: float | None) -> NavLinkOutput | None:
+        """Zero velocity and a status saying why, while the robot moves on a goal with
+        no fresh scan; None when it may drive."""
+        limit = self.config.scan_max_age_s
+        last = self._last_step
+        # A stack without a laser (scan_t_s None) is not held: only a laser gone silent.
+        if limit <= 0 or scan_t_s is None or last is None or last.state not in (
+                NavState.FOLLOWING, NavState.RECOVERING):
+            return None
+        age = now_s - scan_t_s
+        if age <= limit:
+            return None
+        entering = not self._held
+        self._held = True
+        step = replace(last, v_mps=0.0, w_radps=0.0, plan=None, changed=entering,
+                       message=f"holding: no scan for {age:.1f} s (laser silent)")
+        publish = entering or now_s - self._last_status >= self.config.status_period_s
+        if publish:
+            self._last_status = now_s
+        self._last_cmd = (0.0, 0.0)
+        return NavLinkOutput(step, (0.0, 0.0), publish, False)
 
     def velocity(self, now_s: float, odom: tuple[float, float, float] | None) -> tuple[float, float]:
         """The measured ``(v_mps, w_radps)`` from ``odom`` = (v, w, stamp_s) if fresh,
@@ -206,7 +238,9 @@ class NavLink:
         odom: tuple[float, float, float] | None,
         events: NavEvents,
         docked: bool | None = None,
+        scan_t_s: float | None = None,
     ) -> NavLinkOutput:
+        """One control step at ``now_s``; ``scan_t_s`` is the newest scan's stamp (s)."""
         nav = self.nav
         if events.map is not None:
             nav.set_costmap(events.map.costmap, events.map.planner)
@@ -214,7 +248,15 @@ class NavLink:
             nav.cancel()
         if events.goal is not None:
             nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
+        elif not events.cancel:
+            held = self._hold(now_s, scan_t_s)
+            if held is not None:
+                return held
+        if self._held:
+            self._held = False
+            nav.resume_after_hold(pose, now_s)
         step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan, docked))
+        self._last_step = step
         cmd: tuple[float, float] | None = None
         if step.state not in TERMINAL:
             cmd = (step.v_mps, step.w_radps)

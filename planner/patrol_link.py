@@ -7,6 +7,10 @@ between it and the messages, as one event-in, outputs-out step:
   in integer nanoseconds, bumped by one if need be. ``NavStatus.goal_id`` names a goal
   by that stamp, ``"<sec>.<nanosec>"`` with nine digits (:func:`goal_id`); status for
   any goal other than the current one is ignored.
+* **A navigator that lost the goal.** A status IDLE for no goal, stamped
+  ``lost_after_s`` after the current goal was sent, comes from a navigator that never
+  had it or has restarted since: the goal is sent again (a fresh stamp), up to
+  ``max_resends`` times, and then counts as failed (``lost``).
 * **NavStatus → NavResult.** SUCCEEDED and FAILED end a goal, any other state leaves it
   active. A goal that fails for a reason of planning (:data:`PLANNING_FAILURES`; not
   ``stuck``) counts as one planning failure of the patrol.
@@ -82,6 +86,7 @@ class NavStatusIn:
     state: int
     failure: str = ""
     recoveries: int = 0
+    stamp_s: float = math.nan  # the status's header stamp
 
 
 @dataclass(frozen=True)
@@ -128,10 +133,17 @@ class PatrolLink:
     """See the module docstring. Call :meth:`step` at any rate, from one thread."""
 
     def __init__(self, config: PatrolConfig, state_period_s: float = 1.0,
-                 report_wait_s: float = 60.0) -> None:
+                 report_wait_s: float = 60.0, lost_after_s: float = 5.0,
+                 max_resends: int = 3) -> None:
         self.executive = PatrolExecutive(config)
         self.state_period_s = state_period_s
         self.report_wait_s = report_wait_s
+        self.lost_after_s = lost_after_s
+        self.max_resends = max_resends
+        self._sent: GoalMessage | None = None  # the current goal as last sent
+        self._resends = 0
+        #: Goals sent again to a navigator that had lost them.
+        self.resent = 0
         self._held: tuple[PatrolReport, float] | None = None  # report, deadline
         self._events: list[MapEvent] = []
         self.reports = 0
@@ -140,9 +152,18 @@ class PatrolLink:
         self._last_state: PatrolStateMessage | None = None
         self._last_state_t = -math.inf
 
+    def _lost(self, status: NavStatusIn | None) -> bool:
+        sent = self._sent
+        return (status is not None and sent is not None and status.state == NavState.IDLE
+                and status.goal_id != sent.goal_id
+                and status.stamp_s * _NS_PER_S >= sent.stamp_ns + self.lost_after_s * _NS_PER_S)
+
     def nav_result(self, status: NavStatusIn | None) -> NavResult | None:
         """The executive's view of a status; None unless it is for the current goal."""
         cur = self._current
+        if cur is not None and self._lost(status) and self._resends >= self.max_resends:
+            self._sent = None
+            return NavResult(cur[1], NavOutcome.FAILED, 0, 0)
         if status is None or cur is None or status.goal_id != cur[0]:
             return None
         if status.state == NavState.SUCCEEDED:
@@ -151,6 +172,8 @@ class PatrolLink:
             outcome = NavOutcome.FAILED
         else:
             outcome = NavOutcome.ACTIVE
+        if outcome is not NavOutcome.ACTIVE:
+            self._sent = None
         failures = int(outcome is NavOutcome.FAILED and status.failure in PLANNING_FAILURES)
         return NavResult(cur[1], outcome, int(status.recoveries), failures)
 
@@ -171,6 +194,7 @@ class PatrolLink:
         status: NavStatusIn | None = None,
         map_used: str = "",
     ) -> PatrolLinkOutput:
+        lost = self._lost(status) and self._resends < self.max_resends
         out = self.executive.step(PatrolInput(now_s, pose, battery_fraction, estop,
                                               self.nav_result(status), map_used))
         if out.report is not None:
@@ -186,6 +210,16 @@ class PatrolLink:
             g = GoalMessage(self.stamp(now_s), out.goal.pose, False, out.goal.purpose,
                             out.goal.straight)
             self._current = (g.goal_id, out.goal.goal_id)
+            self._sent, self._resends = g, 0
+            goals.append(g)
+        elif out.cancel or out.phase is PatrolPhase.IDLE:
+            self._sent = None
+        elif lost and self._sent is not None and self._current is not None:
+            g = replace(self._sent, stamp_ns=self.stamp(now_s))
+            self._current = (g.goal_id, self._current[1])
+            self._sent = g
+            self._resends += 1
+            self.resent += 1
             goals.append(g)
         if out.report is not None:
             self.reports += 1

@@ -59,6 +59,7 @@ class Probe:
         #: driver reads them off the CAN bus.
         self.speeds: list[tuple[float, float]] = []
         self.statuses: list[Any] = []
+        self.goals: list[Any] = []
         self._subs = [session.declare_subscriber(t.key(ns), self._on(t)) for t in topics]
 
     def _on(self, topic: keys.Topic) -> Any:
@@ -75,6 +76,8 @@ class Probe:
                                         abs(float(msg.twist.twist.linear.x))))
                 elif topic is keys.NAV_STATUS:
                     self.statuses.append(msg)
+                elif topic is keys.GOAL:
+                    self.goals.append(msg)
         return on_sample
 
     def get(self, suffix: str) -> Any:
@@ -132,3 +135,64 @@ class Probe:
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
+
+
+class MutableLink:
+    """A TCP relay on loopback between a client and a device (the driver and the
+    simulated laser): while ``silent`` is set it goes on accepting and reading but
+    forwards nothing from the device, as a laser whose cable or USB link has gone."""
+
+    def __init__(self, target_port: int) -> None:
+        import socket
+
+        self.target_port = target_port
+        self.silent = threading.Event()
+        self._stop = threading.Event()
+        self._server = socket.create_server(("127.0.0.1", 0))
+        self._server.settimeout(0.2)
+        self.port = int(self._server.getsockname()[1])
+        self._threads = [threading.Thread(target=self._accept, daemon=True)]
+        self._threads[0].start()
+
+    def _accept(self) -> None:
+        import socket
+
+        while not self._stop.is_set():
+            try:
+                client, _ = self._server.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            try:
+                device = socket.create_connection(("127.0.0.1", self.target_port), timeout=5)
+            except OSError:
+                client.close()
+                continue
+            for src, dst, mute in ((client, device, False), (device, client, True)):
+                t = threading.Thread(target=self._pump, args=(src, dst, mute), daemon=True)
+                t.start()
+                self._threads.append(t)
+
+    def _pump(self, src: Any, dst: Any, mute: bool) -> None:
+        src.settimeout(0.2)
+        try:
+            while not self._stop.is_set():
+                try:
+                    data = src.recv(65536)
+                except TimeoutError:
+                    continue
+                if not data:
+                    break
+                if not (mute and self.silent.is_set()):
+                    dst.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for s in (src, dst):
+                with contextlib.suppress(OSError):
+                    s.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._server.close()

@@ -147,3 +147,34 @@ def test_a_report_without_a_verdict_goes_out_after_the_wait() -> None:
     late = link.step(end + 30.0).report
     assert late is not None and not late.patrol_map_judged
     assert "no verdict" in late.patrol_map_result
+
+
+def _idle(t: float) -> NavStatusIn:
+    return NavStatusIn("", int(NavState.IDLE), stamp_s=t)
+
+
+def test_a_goal_the_navigator_lost_is_sent_again_then_counts_as_failed() -> None:
+    link = PatrolLink(_link().executive.config, lost_after_s=5.0, max_resends=2)
+    t = MONDAY_9
+    (undock,) = link.step(t, pose=DOCK, battery_fraction=0.9).goals
+    wp0 = link.step(t + 1.0, status=_done(undock.goal_id)).goals[0]
+    # A navigator still idle just after the goal went out has not had it yet.
+    assert link.step(t + 2.0, status=_idle(t + 2.0)).goals == ()
+    # Idle 5 s after it: it never had the goal, or has restarted since. The same goal
+    # goes again under a new id, and that id is the one followed.
+    (again,) = link.step(t + 6.5, status=_idle(t + 6.5)).goals
+    assert again.pose == wp0.pose and again.purpose == wp0.purpose
+    assert again.goal_id != wp0.goal_id and link.resent == 1
+    assert link.step(t + 7.0, status=_idle(t + 7.0)).goals == ()  # not 5 s after the resend
+    out = link.step(t + 8.0, status=_done(again.goal_id))
+    assert out.goals[0].purpose == "waypoint 1"
+    # A navigator that never takes the goal: after the resends, a failed goal (a missed
+    # waypoint), and the patrol goes on.
+    wp1 = out.goals[0]
+    t1 = t + 8.0
+    sent = [wp1]
+    for k in range(1, 3):
+        sent += link.step(t1 + 6.0 * k, status=_idle(t1 + 6.0 * k)).goals
+    assert len(sent) == 3 and all(g.purpose == "waypoint 1" for g in sent)
+    out = link.step(t1 + 30.0, status=_idle(t1 + 30.0))
+    assert [g.purpose for g in out.goals] == ["pre-dock"]
