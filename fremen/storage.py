@@ -70,6 +70,22 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     _fsync_dir(dest.parent)
 
 
+def remove_stale_temps(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files that :func:`atomic_write_bytes` left beside ``path``
+    when its process was killed mid-write (the rename never happened, so ``path`` holds
+    the previous complete file). Call only where no other writer of ``path`` runs, e.g.
+    when its one writer starts. Returns the files removed."""
+    dest = Path(path)
+    removed = []
+    for tmp in dest.parent.glob(f".{dest.name}.*.tmp"):
+        try:
+            tmp.unlink()
+            removed.append(tmp)
+        except OSError:
+            pass
+    return removed
+
+
 def _fsync_dir(folder: Path) -> None:
     # The rename is durable only once the directory entry itself is on disk.
     try:

@@ -77,8 +77,12 @@ class MapServerConfig:
 def open_grid(cfg: MapServerConfig, now_s: float, utc_offset_s: float) -> tuple[FremenGrid, str]:
     """Load, seed or create the grid, returning it and a note of what was done."""
     path = Path(cfg.grid_path)
+    # A save cut short (the process killed) leaves its temporary file; the grid file
+    # itself is the last complete save.
+    stale = storage.remove_stale_temps(path)
     if path.exists():
-        return FremenGrid.load(path), f"loaded {path}"
+        note = f"; removed {len(stale)} unfinished save(s)" if stale else ""
+        return FremenGrid.load(path), f"loaded {path}{note}"
     if cfg.seed_map_yaml:
         cells, meta = mapio.load_map_yaml(cfg.seed_map_yaml)
         grid = FremenGrid(cells.shape, meta.resolution_m, meta.origin, cfg.periods_s, cfg.order,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from drivers.sim.raycast import Pose2D
 from drivers.sim.robot import DevicePorts, SimulatedRobot
@@ -45,6 +46,7 @@ class SimNodeConfig:
         start_pose: ground-truth start ``[x_m, y_m, yaw_rad]``; default the dock.
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
         warp_idle_s: sim seconds of docked idleness before a warp.
+        warp_idle_wall_s: and wall seconds of it (see :class:`RunnerConfig`).
         warp_align_s: warps end on multiples of this in local time (0: no alignment).
         warp_hours: warps end at the next of these local hours (the patrol schedule's).
         laser_drop_period_s: fault injection, sim s: the laser drops its TCP clients this
@@ -64,6 +66,7 @@ class SimNodeConfig:
     start_pose: tuple[float, float, float] | None = None
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
+    warp_idle_wall_s: float = 0.0
     warp_align_s: float = 0.0
     warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
@@ -75,7 +78,8 @@ class SimNodeConfig:
 
     def runner(self) -> RunnerConfig:
         return RunnerConfig(self.real_time_factor, self.warp_when_docked_s, self.warp_idle_s,
-                            self.warp_align_s, self.warp_hours, self.laser_drop_period_s)
+                            self.warp_idle_wall_s, self.warp_align_s, self.warp_hours,
+                            self.laser_drop_period_s)
 
 
 def build_robot(stack: StackConfig, cfg: SimNodeConfig) -> SimulatedRobot:
@@ -117,7 +121,13 @@ class SimNode(Node):
         self.log.info("socketcand on 127.0.0.1:%d (%s), SCIP on 127.0.0.1:%d, rtf %.1f",
                       self.sim.can.port if self.sim.can else 0, cfg.can_channel,
                       self.sim.laser.port if self.sim.laser else 0, cfg.real_time_factor)
+        self.runner = SimRunner(self.sim, self.cfg.runner(), time.monotonic())
+        # No warp while a patrol is under way, even before it has moved the robot.
+        self.subscribe(keys.PATROL_STATE, self.on_patrol_state, latched=True)
         self.spawn(self.loop, "physics")
+
+    def on_patrol_state(self, msg: Any) -> None:
+        self.runner.hold_warps = int(msg.state) != 0  # not IDLE
 
     def publish(self) -> None:
         t = self.sim.t_s
@@ -129,7 +139,7 @@ class SimNode(Node):
     def loop(self) -> None:
         # The sim is the clock's source, so it paces itself on the wall clock: a fixed
         # tick rate that absorbs each tick's work, not a timer on the node's clock.
-        runner = SimRunner(self.sim, self.cfg.runner(), time.monotonic())
+        runner = self.runner
         period = min(self.cfg.tick_period_s, self.cfg.max_clock_step_s / self.cfg.real_time_factor)
         while not self.stopping:
             tick_start = time.monotonic()

@@ -28,6 +28,9 @@ class RunnerConfig:
         real_time_factor: sim seconds per wall second.
         warp_when_docked_s: jump this far ahead when docked and idle (0: never).
         warp_idle_s: sim seconds of docked idleness before a warp.
+        warp_idle_wall_s: and at least this many wall seconds of it: fast enough, 20 sim
+            seconds are a moment in which a loaded machine's planner has not yet
+            answered the goal that is to take the robot off the dock.
         warp_align_s: when > 0, a warp ends at the next multiple of this in the world's
             local time (at most ``warp_when_docked_s`` ahead), so that a patrol scheduled
             on the hour starts on the hour.
@@ -43,6 +46,7 @@ class RunnerConfig:
     real_time_factor: float = 1.0
     warp_when_docked_s: float = 0.0
     warp_idle_s: float = 60.0
+    warp_idle_wall_s: float = 0.0
     warp_align_s: float = 0.0
     warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
@@ -53,9 +57,10 @@ class RunnerConfig:
     def __post_init__(self) -> None:
         if not self.real_time_factor > 0:
             raise ValueError("real_time_factor must be positive")
-        if min(self.warp_when_docked_s, self.laser_drop_period_s, self.warp_align_s) < 0:
-            raise ValueError("warp_when_docked_s, warp_align_s and laser_drop_period_s "
-                             "must be >= 0")
+        if min(self.warp_when_docked_s, self.laser_drop_period_s, self.warp_align_s,
+               self.warp_idle_wall_s) < 0:
+            raise ValueError("warp_when_docked_s, warp_idle_wall_s, warp_align_s and "
+                             "laser_drop_period_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,10 @@ class SimRunner:
         self._report_at = wall_s + cfg.report_period_s
         self._report_sim, self._report_wall = robot.t_s, wall_s
         self._idle_since: float | None = None
+        self._idle_since_wall: float | None = None
+        #: Set from outside while the robot is busy though standing on the dock (a
+        #: patrol under way that has not yet moved it): no warp then.
+        self.hold_warps = False
         self._next_drop = (robot.t_s + cfg.laser_drop_period_s
                            if cfg.laser_drop_period_s > 0 else None)
         self._max_steps = max(1, int(cfg.max_advance_s / robot.step_s))
@@ -90,7 +99,7 @@ class SimRunner:
         r.advance_to(target, max_steps=self._max_steps)
         if target - r.t_s > cfg.max_lag_s:
             self._wall0, self._sim0 = wall_s, r.t_s
-        warped = self._maybe_warp()
+        warped = self._maybe_warp(wall_s)
         self._sim0 += warped
         drop = False
         if self._next_drop is not None and r.t_s >= self._next_drop:
@@ -104,16 +113,17 @@ class SimRunner:
             self._report_sim, self._report_wall = r.t_s, wall_s
         return Tick(r.t_s, warped, drop, report)
 
-    def _maybe_warp(self) -> float:
+    def _maybe_warp(self, wall_s: float) -> float:
         cfg, r = self.cfg, self.robot
         if cfg.warp_when_docked_s <= 0:
             return 0.0
-        if not r.docked_idle():
-            self._idle_since = None
+        if self.hold_warps or not r.docked_idle():
+            self._idle_since = self._idle_since_wall = None
             return 0.0
-        if self._idle_since is None:
-            self._idle_since = r.t_s
-        if r.t_s - self._idle_since < cfg.warp_idle_s:
+        if self._idle_since is None or self._idle_since_wall is None:
+            self._idle_since, self._idle_since_wall = r.t_s, wall_s
+        if (r.t_s - self._idle_since < cfg.warp_idle_s
+                or wall_s - self._idle_since_wall < cfg.warp_idle_wall_s):
             return 0.0
         jump = cfg.warp_when_docked_s
         if cfg.warp_hours:
@@ -129,5 +139,5 @@ class SimRunner:
         if jump <= 0 or not r.warp(jump):
             return 0.0
         self.warps += 1
-        self._idle_since = r.t_s
+        self._idle_since, self._idle_since_wall = r.t_s, wall_s
         return jump

@@ -144,9 +144,9 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
             "world_path": str(default_world_path()), "start_time": cfg.start,
             "real_time_factor": cfg.real_time_factor, "seed": cfg.seed,
             "can_port": can_port, "laser_port": laser_port,
-            # Docked and idle for 20 s (the patrol map has gone to the map server): jump
-            # to the next patrol time.
-            "warp_when_docked_s": 86400.0, "warp_idle_s": 20.0,
+            # Docked and idle for 20 s, and 3 s of wall time (the patrol map has gone to
+            # the map server), with no patrol under way: jump to the next patrol time.
+            "warp_when_docked_s": 86400.0, "warp_idle_s": 20.0, "warp_idle_wall_s": 3.0,
             "warp_hours": list(cfg.hours),
         },
         "driver": {

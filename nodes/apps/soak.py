@@ -148,26 +148,29 @@ def run_soak(cfg: SoakConfig) -> int:
             gaps = ClockGaps(session)
             deadline = wall0 + max(900.0, 150.0 * demo.patrols)
             next_sample = 0.0
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"the stack exited with {proc.returncode}; "
-                                       f"see {out / 'stack.log'}")
-                _, reports, _ = obs.snapshot()
-                now = time.monotonic()
-                if now >= next_sample or len(reports) >= demo.patrols:
-                    stats = {n: s for n in names if (s := query_stats(session, n)) is not None}
-                    samples.append({"wall_s": now - wall0, "sim_s": obs.sim_time,
-                                    "patrols": len(reports), "stats": stats})
-                    next_sample = now + cfg.sample_period_s
-                    if warm_at is None and reports:
-                        warm_at = len(samples) - 1
-                        gaps.count_from(now)
-                t = obs.sim_time
-                progress.show(f"patrol {len(reports)}/{demo.patrols}  "
-                              f"sim {iso(t, utc) if t else '-'}  wall {now - wall0:.0f} s")
-                if len(reports) >= demo.patrols or now > deadline:
-                    break
-                time.sleep(0.5)
+            try:
+                while True:
+                    if proc.poll() is not None:
+                        raise RuntimeError(f"the stack exited with {proc.returncode}; "
+                                           f"see {out / 'stack.log'}")
+                    _, reports, _ = obs.snapshot()
+                    now = time.monotonic()
+                    if now >= next_sample or len(reports) >= demo.patrols:
+                        stats = {n: s for n in names if (s := query_stats(session, n)) is not None}
+                        samples.append({"wall_s": now - wall0, "sim_s": obs.sim_time,
+                                        "patrols": len(reports), "stats": stats})
+                        next_sample = now + cfg.sample_period_s
+                        if warm_at is None and reports:
+                            warm_at = len(samples) - 1
+                            gaps.count_from(now)
+                    t = obs.sim_time
+                    progress.show(f"patrol {len(reports)}/{demo.patrols}  "
+                                  f"sim {iso(t, utc) if t else '-'}  wall {now - wall0:.0f} s")
+                    if len(reports) >= demo.patrols or now > deadline:
+                        break
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                progress.show("interrupted: reporting what was seen", force=True)
             progress.done()
             gaps.close()
             obs.close()
@@ -197,7 +200,10 @@ def run_soak(cfg: SoakConfig) -> int:
         print(f"restarted during the soak: {', '.join(restarted)}")
     summary = {"days": cfg.days, "patrols_per_day": cfg.patrols_per_day, "wall_s": wall,
                "rss_bytes": rss, "drops": dropped, "restarted": restarted,
-               "stalls": [g for _, g in gaps.stalls], "samples": len(samples)}
+               "stalls": [g for _, g in gaps.stalls], "samples": len(samples),
+               "rss_series": [{"wall_s": round(x["wall_s"], 1), "patrols": x["patrols"],
+                               **{n: st["rss_bytes"] for n, st in x["stats"].items()}}
+                              for x in samples]}
     from nodes.harness import write_json
 
     write_json(out / "soak.json", "soak", figures, summary)

@@ -232,3 +232,14 @@ def test_a_hypothesis_file_with_a_time_too_large_for_a_float_is_refused(tmp_path
     path.write_bytes(data)
     with pytest.raises(storage.StorageError, match="huge.map: hypothesis map without a valid"):
         MapGate(FremenGrid((10, 12), 0.05))._read(path)
+
+
+def test_stale_temporary_files_of_a_killed_save_are_removed_and_nothing_else(tmp_path):
+    path = tmp_path / "grid.fremen"
+    storage.atomic_write_bytes(path, b"complete")
+    stale = tmp_path / ".grid.fremen.abc123.tmp"
+    stale.write_bytes(b"half")
+    other = tmp_path / ".other.fremen.x.tmp"
+    other.write_bytes(b"not ours")
+    assert storage.remove_stale_temps(path) == [stale]
+    assert path.read_bytes() == b"complete" and other.exists() and not stale.exists()

@@ -104,8 +104,8 @@ def test_kill_9_during_integrations_keeps_every_acknowledged_map(tmp_path, endpo
             stop_sending.set()
             probe.close()
             session.close()
-    # The interrupted save leaves its temporary file, never a torn grid.
-    assert any(tmp_path.glob(".grid.fremen.*.tmp"))
+    # The restarted server removed the interrupted save's temporary file.
+    assert not any(tmp_path.glob(".grid.fremen.*.tmp"))
 
 
 def _limit_file_size(limit: int) -> Any:

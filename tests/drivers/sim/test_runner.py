@@ -88,3 +88,18 @@ def test_bad_pacing_is_refused() -> None:
         RunnerConfig(real_time_factor=0.0)
     with pytest.raises(ValueError):
         RunnerConfig(laser_drop_period_s=-1.0)
+
+
+def test_no_warp_while_held_nor_before_the_wall_time_idle() -> None:
+    r = robot()
+    cfg = RunnerConfig(warp_when_docked_s=600.0, warp_idle_s=2.0, warp_idle_wall_s=3.0,
+                       real_time_factor=10.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    run.hold_warps = True  # a patrol under way, the robot not yet off the dock
+    assert all(run.tick(0.5 * k).warped_s == 0.0 for k in range(1, 20))
+    run.hold_warps = False
+    # 2 sim s of idleness pass in 0.2 wall s at 10x: the warp waits for 3 wall s.
+    t_free = 0.5 * 19
+    warps = [(w, run.tick(w).warped_s) for w in (t_free + 0.1 * k for k in range(1, 40))]
+    first = next(w for w, jump in warps if jump)
+    assert first - t_free >= 3.0

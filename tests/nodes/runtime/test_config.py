@@ -70,7 +70,7 @@ def test_shipped_configs_are_valid():
     from nodes.runtime.registry import NODES, validate_node_config
 
     root = Path(__file__).resolve().parents[3] / "configs"
-    stacks = [p for p in root.glob("*.yaml") if "nodes:" in p.read_text()]
+    stacks = [p for p in root.rglob("*.yaml") if "nodes:" in p.read_text()]
     assert stacks
     for path in stacks:
         stack = load_stack(path)
