@@ -17,6 +17,7 @@ import math
 import os
 import sys
 import threading
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -62,6 +63,7 @@ class PlannerNode(Node):
         # The localiser's pose carried to now by the odometry, as TF would compose it.
         self._tracker = PoseTracker()
         self._scan: tuple[float, Scan] | None = None  # stamp, scan
+        self._scan_wall: float | None = None  # when the newest scan came (monotonic s)
         self._odom: tuple[float, float, float] | None = None  # v, w, stamp
         self.maps_built = 0
         self.cmd_pub = self.publisher(keys.CMD_VEL)
@@ -129,6 +131,7 @@ class PlannerNode(Node):
         scan = Scan(r, a0 + da * np.arange(r.size, dtype=np.float64),
                     self.robot.laser.mount, float(msg.range_min), float(msg.range_max))
         self._scan = (messages.stamp_to_s(msg.header.stamp), scan)
+        self._scan_wall = time.monotonic()
 
     def on_odom(self, msg: Any) -> None:
         tw = msg.twist.twist
@@ -156,15 +159,23 @@ class PlannerNode(Node):
             return scan
         return replace(scan, laser_pose=compose_pose(moved, scan.laser_pose))
 
+    def _silent_s(self, now: float) -> float | None:
+        """How long the laser has been silent: the shorter of the newest scan's age on
+        the node's clock and the wall time since it came. A stack running faster than
+        real time on a busy machine gets its scans late, which is not silence."""
+        if self._scan is None or self._scan_wall is None:
+            return None
+        return min(now - self._scan[0], time.monotonic() - self._scan_wall)
+
     def control_step(self, now: float) -> None:
         with self._lock:
             events, self._events = self._events, NavEvents()
             pose = self._tracker.pose()
             scan = self._current_scan()
-            scan_t = None if self._scan is None else self._scan[0]
+            silent = self._silent_s(now)
         if events.goal is not None:
             self.log.info("goal %s: (%.2f, %.2f, %.2f)", events.goal[0], *events.goal[1])
-        out = self.link.step(now, pose, scan, self._odom, events, self._docked, scan_t)
+        out = self.link.step(now, pose, scan, self._odom, events, self._docked, silent)
         if out.step.changed and out.step.message.startswith("holding"):
             self.log.warning("goal %s: %s", out.step.goal_id, out.step.message)
         step, hdr = out.step, messages.header(now, "map")

@@ -76,9 +76,9 @@ class PlannerConfig:
         status_period_s: republish ``nav/status`` this often (s of the node's clock).
         odom_max_age_s: an odometry velocity older than this (s) is not used; the last
             command is used instead.
-        scan_max_age_s: while a goal is being followed, a robot whose newest scan is
-            older than this (s; a silent laser) is held still, and ``nav/status`` says
-            so, until scans come again (<= 0: never held).
+        scan_max_age_s: while a goal is being followed, a robot that has had no scan
+            for longer than this (s; a silent laser) is held still, and ``nav/status``
+            says so, until scans come again (<= 0: never held).
     """
 
     costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.08))
@@ -160,7 +160,7 @@ class NavLinkConfig:
     status_period_s: republish ``nav/status`` this often (s).
     odom_max_age_s: an odometry velocity older than this is not used (s).
     zero_commands: zero ``cmd_vel`` sent when a goal ends.
-    scan_max_age_s: hold the robot while the newest scan is older than this (s;
+    scan_max_age_s: hold the robot while no scan has come for longer than this (s;
         <= 0: never).
     """
 
@@ -201,22 +201,21 @@ class NavLink:
         self._last_step: NavStep | None = None
         self._held = False
 
-    def _hold(self, now_s: float, scan_t_s: float | None) -> NavLinkOutput | None:
+    def _hold(self, now_s: float, silent_s: float | None) -> NavLinkOutput | None:
         """Zero velocity and a status saying why, while the robot moves on a goal with
         no fresh scan; None when it may drive."""
         limit = self.config.scan_max_age_s
         last = self._last_step
-        # A stack without a laser (scan_t_s None) is not held: only a laser gone silent.
-        if limit <= 0 or scan_t_s is None or last is None or last.state not in (
+        # A stack without a laser (silent_s None) is not held: only a laser gone silent.
+        if limit <= 0 or silent_s is None or last is None or last.state not in (
                 NavState.FOLLOWING, NavState.RECOVERING):
             return None
-        age = now_s - scan_t_s
-        if age <= limit:
+        if silent_s <= limit:
             return None
         entering = not self._held
         self._held = True
         step = replace(last, v_mps=0.0, w_radps=0.0, plan=None, changed=entering,
-                       message=f"holding: no scan for {age:.1f} s (laser silent)")
+                       message=f"holding: no scan for {silent_s:.1f} s (laser silent)")
         publish = entering or now_s - self._last_status >= self.config.status_period_s
         if publish:
             self._last_status = now_s
@@ -238,9 +237,10 @@ class NavLink:
         odom: tuple[float, float, float] | None,
         events: NavEvents,
         docked: bool | None = None,
-        scan_t_s: float | None = None,
+        scan_silent_s: float | None = None,
     ) -> NavLinkOutput:
-        """One control step at ``now_s``; ``scan_t_s`` is the newest scan's stamp (s)."""
+        """One control step at ``now_s``; ``scan_silent_s``: how long (s) no scan has
+        come (None: the stack has no laser)."""
         nav = self.nav
         if events.map is not None:
             nav.set_costmap(events.map.costmap, events.map.planner)
@@ -249,7 +249,7 @@ class NavLink:
         if events.goal is not None:
             nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
         elif not events.cancel:
-            held = self._hold(now_s, scan_t_s)
+            held = self._hold(now_s, scan_silent_s)
             if held is not None:
                 return held
         if self._held:

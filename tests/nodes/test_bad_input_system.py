@@ -30,7 +30,7 @@ pytestmark = pytest.mark.system
 NS = "b"
 START = (5.0, 9.75, 0.0)
 NAMES = ["sim", "driver", "map_server", "localiser", "mapper", "planner", "patrol"]
-LIMITS = {"map": 2 << 20, "patrol_map": 2 << 20}
+LIMITS = {"map": 2 << 20, "patrol_map": 2 << 20, "map/integrate": 2 << 20}
 N_RANDOM = 10
 RESULTS: dict[str, dict[str, dict[str, int]]] = {}
 
@@ -222,5 +222,31 @@ def test_a_patrol_map_of_another_geometry_is_refused_with_the_reason(stack: Stac
     assert not any(e.accepted for e in events)
     assert all("refused" in e.reason for e in events), [e.reason for e in events]
     print("refused:", [e.reason for e in events])
+    assert stack.grid.read_bytes() == saved
+    assert {n: probe.pid(n) for n in NAMES} == stack.pids
+
+
+def test_bad_requests_to_the_map_services_get_an_error_naming_what_is_wrong(stack: Stack) -> None:
+    probe = stack.probe
+    saved = stack.grid.read_bytes()
+    key = keys.MAP_INTEGRATE.key(NS)
+    grid_type = keys.MAP_INTEGRATE.request_type
+    assert grid_type is not None
+    pose = messages.encode(poison(keys.POSE.msgtype, 0.0, probe.sim_time()), keys.POSE.msgtype)
+    for payload, encoding, reason in (
+            (b"\x00\x01\x00\x00junk", encoding_for(grid_type), "malformed"),
+            (pose, encoding_for(keys.POSE.msgtype), "takes nav_msgs/msg/OccupancyGrid"),
+            (b"\x00\x01\x00\x00" + bytes(LIMITS["map/integrate"]), encoding_for(grid_type),
+             "the limit is"),
+            (messages.encode(poison(grid_type, np.nan, probe.sim_time()), grid_type),
+             encoding_for(grid_type), "")):
+        replies = list(probe.session.get(key, payload=payload, encoding=encoding, timeout=20))
+        assert replies, f"no reply for {reason!r}"
+        r = replies[0]
+        if r.err is not None:
+            assert reason in r.err.payload.to_string(), r.err.payload.to_string()
+        else:  # a well-formed but empty map: judged and refused, with its reason
+            res = messages.decode(r.ok.payload.to_bytes(), keys.MAP_INTEGRATE.reply_type)
+            assert not res.accepted and res.reason, res
     assert stack.grid.read_bytes() == saved
     assert {n: probe.pid(n) for n in NAMES} == stack.pids

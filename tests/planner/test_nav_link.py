@@ -139,23 +139,24 @@ def test_a_silent_laser_holds_the_robot_says_why_and_it_goes_on_when_scans_retur
     link, creep, intake = _link(status_period_s=100.0)
     prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
     link.step(0.0, (1.0, 1.0, 0.0), None, None, NavEvents(goal=("g", GOAL), map=prepared),
-              scan_t_s=0.0)
-    assert link.step(0.1, (1.0, 1.0, 0.0), None, None, NavEvents(), scan_t_s=0.05).cmd == (0.2, 0.0)
-    # The last scan was at 0.05: past 1 s without one the robot is held, the status says
-    # so at once, and the controller is not asked.
+              scan_silent_s=0.0)
+    out = link.step(0.1, (1.0, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=0.05)
+    assert out.cmd == (0.2, 0.0)
+    # Past 1 s without a scan the robot is held, the status says so at once, and the
+    # controller is not asked.
     asked = len(creep.velocities)
-    held = link.step(1.2, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_t_s=0.05)
+    held = link.step(1.2, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=1.15)
     assert held.cmd == (0.0, 0.0) and held.publish_status and held.step.changed
     assert "laser silent" in held.step.message and held.step.state is NavState.FOLLOWING
-    again = link.step(1.3, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_t_s=0.05)
+    again = link.step(1.3, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=1.25)
     assert again.cmd == (0.0, 0.0) and not again.publish_status
     assert len(creep.velocities) == asked
     # A long hold is not a lack of progress: with scans back the robot drives on.
-    back = link.step(60.0, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_t_s=59.95)
+    back = link.step(60.0, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=0.05)
     assert back.cmd == (0.2, 0.0) and back.step.state is NavState.FOLLOWING
     # A cancel goes through a hold.
-    link.step(62.0, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_t_s=59.95)
-    out = link.step(62.1, (1.1, 1.0, 0.0), None, None, NavEvents(cancel=True), scan_t_s=59.95)
+    link.step(62.0, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=2.0)
+    out = link.step(62.1, (1.1, 1.0, 0.0), None, None, NavEvents(cancel=True), scan_silent_s=2.1)
     assert out.step.state is NavState.CANCELLED
 
 
