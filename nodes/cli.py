@@ -135,7 +135,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
     return run_soak(SoakConfig(out=Path(args.out), days=args.days,
                                patrols_per_day=args.patrols_per_day, seed=args.seed,
                                real_time_factor=args.rtf,
-                               sample_period_s=args.sample_period_s))
+                               sample_period_s=args.sample_period_s,
+                               warm_patrols=args.warm_patrols))
 
 
 def cmd_map_import(args: argparse.Namespace) -> int:
@@ -383,6 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--rtf", type=float, default=12.0)
     soak.add_argument("--sample-period-s", type=float, default=5.0,
                       help="wall seconds between two rounds of node stats")
+    soak.add_argument("--warm-patrols", type=int, default=3,
+                      help="compare memory from the end of this many patrols")
     soak.set_defaults(func=cmd_soak)
 
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)

@@ -199,7 +199,7 @@ class NavLink:
         self._zeros_left = 0
         self._last_status = -math.inf
         self._last_step: NavStep | None = None
-        self._held = False
+        self._held_since: float | None = None
 
     def _hold(self, now_s: float, silent_s: float | None) -> NavLinkOutput | None:
         """Zero velocity and a status saying why, while the robot moves on a goal with
@@ -212,8 +212,9 @@ class NavLink:
             return None
         if silent_s <= limit:
             return None
-        entering = not self._held
-        self._held = True
+        entering = self._held_since is None
+        if self._held_since is None:
+            self._held_since = now_s
         step = replace(last, v_mps=0.0, w_radps=0.0, plan=None, changed=entering,
                        message=f"holding: no scan for {silent_s:.1f} s (laser silent)")
         publish = entering or now_s - self._last_status >= self.config.status_period_s
@@ -252,9 +253,9 @@ class NavLink:
             held = self._hold(now_s, scan_silent_s)
             if held is not None:
                 return held
-        if self._held:
-            self._held = False
-            nav.resume_after_hold(pose, now_s)
+        if self._held_since is not None:
+            nav.resume_after_hold(pose, now_s, now_s - self._held_since)
+            self._held_since = None
         step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan, docked))
         self._last_step = step
         cmd: tuple[float, float] | None = None

@@ -340,12 +340,15 @@ class Navigator:
             return self._recover(pose, inp)
         return self._next_recovery(pose, inp)
 
-    def resume_after_hold(self, pose: Pose2D | None, now_s: float) -> None:
-        """The robot was held still from outside (no scan to drive on) until ``now_s``:
-        the hold is not the robot's lack of progress, so the stuck clocks restart."""
+    def resume_after_hold(self, pose: Pose2D | None, now_s: float, held_s: float) -> None:
+        """The robot was held still from outside (no scan to drive on) for ``held_s``
+        until ``now_s``: the hold is not the robot's lack of progress, so the stuck
+        clocks restart and a straight move's time limit is extended by the hold."""
         if pose is not None:
             self.progress.reset(pose, now_s)
         self._blocked_since = None
+        if self._straight is not None:
+            self._straight.started_s += held_s
 
     def _start_following(self, plan: Plan, pose: Pose2D, now_s: float) -> None:
         self.plan = plan

@@ -6,8 +6,9 @@ The stack, its config and its observer are the demo's (:mod:`nodes.apps.demo`). 
 ``sample_period_s`` of wall time each node is asked for its stats (``{ns}/@node/<name>/
 stats``: resident memory, drops by reason); the clock's arrivals give the stalls (a
 wall-time gap over 1 s between two clock messages). Memory is compared between the first
-sample after the first patrol's report (warm: maps loaded, fields built, the planner's
-costmaps made) and the last one.
+samples once ``warm_patrols`` patrols are reported (warm: maps loaded, fields built, the
+planner's costmaps made): the peak over their first third against the peak over their
+last.
 """
 
 from __future__ import annotations
@@ -44,6 +45,10 @@ class SoakConfig:
         out: where the log, the stack config and ``soak.json`` go.
         days, patrols_per_day, seed, real_time_factor: as the demo's.
         sample_period_s: wall seconds between two rounds of node stats.
+        warm_patrols: memory is compared from the end of this many patrols: the first
+            meet new maps (the floor plan, then the first predictions), whose fields and
+            costmaps the nodes build and keep; the planner's RSS rises over the first
+            three patrols (the day's three door states) and then stays within a few MB.
     """
 
     out: Path = Path("out/soak")
@@ -52,6 +57,11 @@ class SoakConfig:
     seed: int = 0
     real_time_factor: float = 12.0
     sample_period_s: float = 5.0
+    warm_patrols: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0 < self.warm_patrols < self.days * self.patrols_per_day:
+            raise ValueError("warm_patrols must be at least 1 and fewer than the patrols")
 
     def demo(self) -> DemoConfig:
         return DemoConfig(out=self.out, days=self.days, patrols_per_day=self.patrols_per_day,
@@ -96,9 +106,10 @@ class ClockGaps:
 
 
 def soak_figures(warm: dict[str, int], end: dict[str, int], patrols: int, wanted: int,
-                 dropped: dict[str, int], stalls: int, longest_s: float) -> list[Figure]:
+                 dropped: dict[str, int], stalls: int, longest_s: float,
+                 docked: int | None = None) -> list[Figure]:
     """The soak's figures: RSS per node (warm and end, MB), the worst growth (%),
-    patrols, drops, stalls."""
+    patrols reported and (``docked``) those that ended on the dock, drops, stalls."""
     figs: list[Figure] = []
     growth = []
     for node in sorted(warm):
@@ -106,17 +117,30 @@ def soak_figures(warm: dict[str, int], end: dict[str, int], patrols: int, wanted
             continue
         g = 100.0 * (end[node] - warm[node]) / warm[node]
         growth.append(g)
-        figs.append(Figure(f"RSS {node}: warm -> end", end[node] / 1e6, "MB",
+        figs.append(Figure(f"RSS {node}: peak warm -> peak end", end[node] / 1e6, "MB",
                            f"<= {warm[node] * (1 + MAX_RSS_GROWTH_PCT / 100) / 1e6:.1f}"))
     figs += [
         Figure("RSS growth once warm, worst node", max(growth, default=0.0), "%",
                f"<= {MAX_RSS_GROWTH_PCT:g}"),
         Figure("patrols completed", patrols, "", f">= {wanted}"),
+        Figure("patrols that ended on the dock", patrols if docked is None else docked, "",
+               f">= {wanted}"),
         Figure("messages dropped (all nodes, all reasons)", sum(dropped.values()), "", "-"),
         Figure(f"stalls over {STALL_S:g} s once warm", stalls, "", "<= 0"),
         Figure("longest gap between clock messages once warm", longest_s, "s", "-"),
     ]
     return figs
+
+
+def _peak(samples: list[dict[str, Any]], node: str, early: bool) -> int | None:
+    """The node's highest RSS (bytes) over the first (``early``) or the last third of
+    the warm samples. A node's RSS swings with what it is doing (the planner's by tens
+    of MB between a plan and the next): a leak shows as a rising peak, not as the
+    difference of two single samples."""
+    k = max(1, len(samples) // 3)
+    window = samples[:k] if early else samples[-k:]
+    values = [x["stats"][node]["rss_bytes"] for x in window if node in x["stats"]]
+    return max(values) if values else None
 
 
 def run_soak(cfg: SoakConfig) -> int:
@@ -160,7 +184,7 @@ def run_soak(cfg: SoakConfig) -> int:
                         samples.append({"wall_s": now - wall0, "sim_s": obs.sim_time,
                                         "patrols": len(reports), "stats": stats})
                         next_sample = now + cfg.sample_period_s
-                        if warm_at is None and reports:
+                        if warm_at is None and len(reports) >= cfg.warm_patrols:
                             warm_at = len(samples) - 1
                             gaps.count_from(now)
                     t = obs.sim_time
@@ -173,25 +197,28 @@ def run_soak(cfg: SoakConfig) -> int:
                 progress.show("interrupted: reporting what was seen", force=True)
             progress.done()
             gaps.close()
+            _, reports, _ = obs.snapshot()
             obs.close()
         finally:
             session.close()
     wall = time.monotonic() - wall0
     if warm_at is None or len(samples) < 2:
-        print("fremen-nav soak: no patrol was completed", file=sys.stderr)
+        print(f"fremen-nav soak: fewer than {cfg.warm_patrols} patrols were completed",
+              file=sys.stderr)
         return 1
     first, warm, last = samples[0]["stats"], samples[warm_at]["stats"], samples[-1]["stats"]
-    rss = {n: {"start": first.get(n, {}).get("rss_bytes"), "warm": warm[n]["rss_bytes"],
-               "end": last.get(n, {}).get("rss_bytes")} for n in warm}
+    rss = {n: {"start": first.get(n, {}).get("rss_bytes"),
+               "warm": _peak(samples[warm_at:], n, early=True),
+               "end": _peak(samples[warm_at:], n, early=False)} for n in warm}
     dropped: dict[str, int] = {}
     for s in last.values():
         for reason, n in s["drops"].items():
             dropped[reason] = dropped.get(reason, 0) + int(n)
     restarted = sorted(n for n in warm if n in last and last[n]["pid"] != warm[n]["pid"])
-    figures = soak_figures({n: v["warm"] for n, v in rss.items()},
+    figures = soak_figures({n: v["warm"] for n, v in rss.items() if v["warm"]},
                            {n: v["end"] for n, v in rss.items() if v["end"]},
                            samples[-1]["patrols"], demo.patrols, dropped, len(gaps.stalls),
-                           gaps.longest_s)
+                           gaps.longest_s, sum(bool(r.docked) for r in reports))
     start_s = parse_time(demo.start, utc)
     print(format_table(f"fremen-nav soak: {samples[-1]['patrols']} patrols over {cfg.days} "
                        f"simulated days from {iso(start_s, utc)} in {wall / 60:.1f} min",

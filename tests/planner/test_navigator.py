@@ -249,3 +249,17 @@ def test_a_recovery_in_the_sequence_needs_a_behaviour() -> None:
     with pytest.raises(ValueError, match="rotate"):
         Navigator(NavigatorConfig(), planner=StraightLine(), controller=DwaController(),
                   recoveries={})
+
+
+def test_a_hold_extends_a_straight_moves_time_limit() -> None:
+    from planner.straight import StraightMoveConfig
+
+    nav = Navigator(NavigatorConfig(straight=StraightMoveConfig(timeout_s=5.0)),
+                    planner=StraightLine(), controller=DwaController(),
+                    recoveries=plugins.recoveries(RecoveryConfig(), RobotModel()))
+    nav.set_costmap(build_costmap(np.zeros((40, 80), dtype=np.int8), RES))
+    nav.set_goal("u", (3.0, 2.0, 0.0), 0.0, straight=True)
+    assert nav.step(NavInput(0.0, (2.0, 2.0, 0.0))).state is NavState.FOLLOWING
+    nav.resume_after_hold((2.0, 2.0, 0.0), 60.0, 59.0)  # held from 1 s to 60 s
+    step = nav.step(NavInput(60.1, (2.05, 2.0, 0.0)))
+    assert step.state is NavState.FOLLOWING and step.failure == "", step

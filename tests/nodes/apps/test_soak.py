@@ -1,5 +1,6 @@
-"""The soak: its figures (pure) and a short run of the demo's stack asserted at the
-thresholds."""
+"""The soak: its figures (pure) and a short run of the demo's stack (one simulated day,
+four patrols, memory compared over the fourth: about 70 s on a quiet 2-core machine)
+asserted at the thresholds."""
 
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ def test_the_figures_hold_the_worst_node_to_the_growth_limit() -> None:
                                             {"stale_stamp": 4}, 0, 0.2)}
     worst = figs["RSS growth once warm, worst node"]
     assert worst.value == pytest.approx(15.0) and worst.met() is False
-    assert figs["RSS a: warm -> end"].met() and not figs["RSS b: warm -> end"].met()
+    assert figs["RSS a: peak warm -> peak end"].met()
+    assert not figs["RSS b: peak warm -> peak end"].met()
     assert figs["patrols completed"].met() and figs["stalls over 1 s once warm"].met()
     assert figs["messages dropped (all nodes, all reasons)"].value == 4
 
@@ -29,7 +31,7 @@ def test_the_figures_hold_the_worst_node_to_the_growth_limit() -> None:
 def soak(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("soak")
     proc = subprocess.run([sys.executable, "-m", "nodes.cli", "soak", "--out", str(out),
-                           "--days", "1", "--patrols-per-day", "2", "--sample-period-s", "2"],
+                           "--days", "1", "--patrols-per-day", "4", "--sample-period-s", "2"],
                           cwd=REPO, capture_output=True, text=True, timeout=600)
     print(proc.stdout[-3000:])
     doc = json.loads((out / "soak.json").read_text())
@@ -40,17 +42,15 @@ def soak(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @pytest.mark.system
 def test_a_short_soak_completes_its_patrols_with_no_node_restarted(soak: dict[str, Any]) -> None:
     fig = {f["name"]: f for f in soak["figures"]}
-    assert fig["patrols completed"]["met"]
+    assert fig["patrols completed"]["met"] and fig["patrols that ended on the dock"]["met"]
     assert not soak["restarted"]
     assert set(soak["rss_bytes"]) >= {"sim", "driver", "map_server", "localiser", "mapper",
                                       "planner", "patrol"}
 
 
 @pytest.mark.system
-@pytest.mark.xfail(strict=False, reason="measured: the planner's RSS grows ~20 % from the "
-                   "first patrol's end to the second's, and a warp can stall the clock ~1.5 s; "
-                   "two patrols do not show whether it levels off")
 def test_a_short_soak_stays_within_the_memory_and_stall_limits(soak: dict[str, Any]) -> None:
     fig = {f["name"]: f for f in soak["figures"]}
     assert fig["RSS growth once warm, worst node"]["value"] <= MAX_RSS_GROWTH_PCT
     assert fig["stalls over 1 s once warm"]["value"] == 0
+    assert soak["returncode"] == 0
