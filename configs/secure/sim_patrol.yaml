@@ -15,6 +15,7 @@ namespace: robot
 utc_offset_s: 0
 use_sim_time: true
 log_level: info
+stamp_window_s: [60.0, 5.0]   # sensor data an hour old or from the future is dropped
 zenoh:
   router_listen: ["tls/localhost:7447"]
   security:

@@ -253,8 +253,10 @@ class StackConfig:
         max_message_bytes: per key suffix (e.g. ``map``), the largest payload a node
             accepts, overriding the key registry's limit.
         stamp_window_s: (past, future): a sensor message (:attr:`keys.Topic.live`)
-            stamped more than this far behind or ahead of the node's clock is dropped;
-            null: no check (a replay of old data onto wall-clock nodes).
+            stamped more than this far behind or ahead of the node's clock is dropped,
+            e.g. ``[60, 5]`` on a robot; null (default): no check. Off by default
+            because a simulator's warps move the clock hours at once, and a laser
+            stamped by its device's counter takes a while to follow such a jump.
     """
 
     namespace: str = "robot"
@@ -265,7 +267,7 @@ class StackConfig:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     nodes: dict[str, Any] = field(default_factory=dict)
     max_message_bytes: dict[str, int] = field(default_factory=dict)
-    stamp_window_s: tuple[float, float] | None = (60.0, 5.0)
+    stamp_window_s: tuple[float, float] | None = None
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:

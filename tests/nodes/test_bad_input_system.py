@@ -61,7 +61,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     doc: dict[str, Any] = {
         "namespace": NS, "use_sim_time": True, "log_level": "info",
         "zenoh": {"router_listen": [f"tcp/127.0.0.1:{free_tcp_port()}"]},
-        "max_message_bytes": LIMITS,
+        "max_message_bytes": LIMITS, "stamp_window_s": [60.0, 5.0],
         "nodes": {
             "sim": {"world_path": str(REPO / "configs" / "office.yaml"),
                     "start_time": "2016-03-09T10:00:00", "start_pose": list(START),
