@@ -32,6 +32,30 @@ def cmd_up(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from nodes.runtime.launcher import run_router
+    from nodes.runtime.node import setup_logging
+
+    setup_logging(load_stack(args.config).log_level)
+    run_router(args.config)
+    return 0
+
+
+def cmd_secure_init(args: argparse.Namespace) -> int:
+    from nodes.runtime import security
+
+    out = Path(args.dir)
+    users = sorted(registry.NODES) + list(security.OUTSIDE_USERS)
+    security.write_users(out / "users.txt", users)
+    print(f"wrote {out / 'users.txt'}: a password for each of {', '.join(users)}")
+    if not args.no_tls:
+        hosts = tuple(args.host or ("localhost", "127.0.0.1"))
+        paths = security.make_certificates(out, hosts)
+        print(f"wrote the CA {paths['ca']} and the router's certificate "
+              f"{paths['router_certificate']} for {', '.join(hosts)}")
+    return 0
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from nodes.runtime.node import setup_logging
 
@@ -107,6 +131,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                patrols_per_day=args.patrols_per_day, seed=args.seed,
                                real_time_factor=args.rtf, listen=args.listen,
                                inject_failure=faults))
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    from nodes.apps.soak import SoakConfig, run_soak
+
+    return run_soak(SoakConfig(out=Path(args.out), days=args.days,
+                               patrols_per_day=args.patrols_per_day, seed=args.seed,
+                               real_time_factor=args.rtf,
+                               sample_period_s=args.sample_period_s,
+                               warm_patrols=args.warm_patrols))
 
 
 def cmd_map_import(args: argparse.Namespace) -> int:
@@ -298,6 +332,22 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-router", action="store_true", help="use an already running router")
     up.set_defaults(func=cmd_up)
 
+    rt = sub.add_parser("router", help="run only the stack's Zenoh router (its security "
+                        "included); start the nodes with 'up --no-router'")
+    rt.add_argument("config")
+    rt.set_defaults(func=cmd_router)
+
+    sec = sub.add_parser("secure", help="credentials for a secure stack").add_subparsers(
+        dest="secure_cmd", required=True)
+    si = sec.add_parser("init", help="a users file (a random password per node and outside "
+                        "user) and a CA and router certificate for TLS")
+    si.add_argument("dir")
+    si.add_argument("--host", action="append", default=None,
+                    help="a name or address the router's certificate is for (repeatable; "
+                    "default localhost and 127.0.0.1)")
+    si.add_argument("--no-tls", action="store_true", help="no certificates")
+    si.set_defaults(func=cmd_secure_init)
+
     node = sub.add_parser("node", help="run one node")
     node.add_argument("name")
     node.add_argument("--config", required=True)
@@ -351,6 +401,19 @@ def build_parser() -> argparse.ArgumentParser:
                       help="build this patrol's map at a knocked pose (N, or "
                       "N:dx_m,dy_m,dyaw_deg; default 0.5 m and 10 deg); repeatable")
     demo.set_defaults(func=cmd_demo)
+
+    soak = sub.add_parser("soak", help="the demo's stack for days of simulated time: memory "
+                          "per node, patrols, drops and stalls (a table and soak.json)")
+    soak.add_argument("--out", default="out/soak")
+    soak.add_argument("--days", type=int, default=30)
+    soak.add_argument("--patrols-per-day", type=int, default=4)
+    soak.add_argument("--seed", type=int, default=0)
+    soak.add_argument("--rtf", type=float, default=12.0)
+    soak.add_argument("--sample-period-s", type=float, default=5.0,
+                      help="wall seconds between two rounds of node stats")
+    soak.add_argument("--warm-patrols", type=int, default=3,
+                      help="compare memory from the end of this many patrols")
+    soak.set_defaults(func=cmd_soak)
 
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)
     imp = mp.add_parser("import", help="seed a grid from a ROS map_server PGM+YAML")
@@ -476,7 +539,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fremen-nav: config error: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, OSError, StorageError) as exc:
+    except (ValueError, OSError, StorageError, RuntimeError) as exc:
         logging.getLogger("fremen_nav").debug("failed", exc_info=True)
         print(f"fremen-nav: {exc}", file=sys.stderr)
         return 1
