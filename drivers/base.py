@@ -207,6 +207,13 @@ class BaseDriverCore:
         cmd_period_s: resend the velocity command at most this often (the base has its
             own 0.5 s timeout, so the driver keeps the command alive).
         base_timeout_s: the base counts as lost after this long without odometry.
+        bumper_reset_after_s: a bump cuts the motors until a reset; after the base has
+            reported its bumper this long (and the e-stop button is not pressed) the
+            driver sends the reset itself, again every such period while it stays
+            (0: never; a person resets). A robot left alone for months cannot wait for
+            a person after every touch of a door leaf or its charger, and it backs away
+            under the planner's recoveries once the motors are on again. The clock is
+            the one frames are fed with.
     """
 
     def __init__(
@@ -215,7 +222,13 @@ class BaseDriverCore:
         watchdog_timeout_s: float = 0.5,
         cmd_period_s: float = 0.05,
         base_timeout_s: float = 1.0,
+        bumper_reset_after_s: float = 0.0,
     ) -> None:
+        if not (math.isfinite(bumper_reset_after_s) and bumper_reset_after_s >= 0):
+            raise ValueError("bumper_reset_after_s must be finite and >= 0")
+        self.bumper_reset_after_s = bumper_reset_after_s
+        self._bumper_since: float | None = None
+        self.bumper_resets = 0
         self.limits = limits
         self.watchdog = CmdVelWatchdog(watchdog_timeout_s)
         self.estop = EStopLatch()
@@ -256,6 +269,11 @@ class BaseDriverCore:
         elif isinstance(msg, MotorStatus):
             self.motor = msg
             self.estop.update(msg)
+            if msg.bumper and not msg.estop_button:
+                if self._bumper_since is None:
+                    self._bumper_since = now_s
+            else:
+                self._bumper_since = None
             out.status_changed = self._set_status(msg, self.charger)
         elif isinstance(msg, ChargerStatus):
             self.charger = msg
@@ -276,6 +294,17 @@ class BaseDriverCore:
 
     def request_estop_reset(self) -> None:
         self.estop.request_reset()
+
+    def bumper_reset_due(self, now_s: float) -> bool:
+        """Whether to send the base a reset now for a bump (see ``bumper_reset_after_s``);
+        counts it, and the next is due a period later."""
+        since = self._bumper_since
+        after = self.bumper_reset_after_s
+        if after <= 0 or since is None or now_s - since < after:
+            return False
+        self._bumper_since = now_s
+        self.bumper_resets += 1
+        return True
 
     def _set_status(self, m: MotorStatus, ch: ChargerStatus | None) -> bool:
         new = BaseStatus(

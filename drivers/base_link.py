@@ -29,7 +29,13 @@ import can
 from drivers import ports
 from drivers.base import BaseDriverCore, BaseStatus, FrameOutputs, OdometrySample
 from drivers.ports import Backoff
-from drivers.scitos_can import BatteryStatus, EnableMotors, ScitosCodec, VelocityCommand
+from drivers.scitos_can import (
+    BatteryStatus,
+    EmergencyStopReset,
+    EnableMotors,
+    ScitosCodec,
+    VelocityCommand,
+)
 
 __all__ = ["BaseBusSession", "BaseLink", "BusPoll", "CanConfig", "Frame", "open_bus"]
 
@@ -124,6 +130,8 @@ class BaseBusSession:
         if cmd is not None:
             send = (self.codec.encode(VelocityCommand(round(cmd[0], 3), round(cmd[1], 3),
                                                       self.core.seq)),)
+        if self.core.bumper_reset_due(wall_s):
+            send = (*send, self.codec.encode(EmergencyStopReset(True)))
         lost = (not self.core.base_alive(wall_s)
                 and wall_s - self.opened_wall_s > self.base_timeout_s)
         return BusPoll(send, lost)

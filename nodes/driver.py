@@ -36,11 +36,13 @@ __all__ = ["CanConfig", "DriverConfig", "DriverNode", "LaserDriverConfig", "run"
 @dataclass(frozen=True)
 class DriverConfig:
     """Settings of the driver node (``nodes.driver`` in a stack config). The velocity
-    limits and the laser's frame are the robot description's."""
+    limits and the laser's frame are the robot description's. ``bumper_reset_after_s``:
+    see :class:`drivers.base.BaseDriverCore` (0: a person resets a bump)."""
 
     can: CanConfig = field(default_factory=CanConfig)
     laser: LaserDriverConfig = field(default_factory=LaserDriverConfig)
     watchdog_timeout_s: float = 0.5
+    bumper_reset_after_s: float = 0.0
     reconnect_initial_s: float = 0.1
     reconnect_max_s: float = 2.0
     state_period_s: float = 0.5
@@ -78,7 +80,8 @@ class DriverNode(Node):
         self.codec = ScitosCodec(cfg.can.dbc_path)
         self.core = BaseDriverCore(
             BaseLimits(lim.max_speed_mps, lim.max_reverse_speed_mps, lim.max_yaw_rate_radps),
-            cfg.watchdog_timeout_s, cfg.can.cmd_period_s, cfg.can.base_timeout_s)
+            cfg.watchdog_timeout_s, cfg.can.cmd_period_s, cfg.can.base_timeout_s,
+            cfg.bumper_reset_after_s)
         self.scan_pub = self.publisher(keys.SCAN)
         self.odom_pub = self.publisher(keys.ODOM)
         self.battery_pub = self.publisher(keys.BATTERY, latched=True)

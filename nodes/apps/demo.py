@@ -152,6 +152,8 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
         },
         "driver": {
             "can": {"interface": "socketcand", "host": "127.0.0.1", "port": can_port},
+            # Nobody is there to reset a bump during a simulated week.
+            "bumper_reset_after_s": 5.0,
             "laser": {"kind": "scip", "host": "127.0.0.1", "port": laser_port,
                       "range_max_m": 10.0, "stamp": "device", "skip": 3},
         },

@@ -15,6 +15,7 @@ from drivers.base import BaseDriverCore, BaseLimits, OdometrySample
 from drivers.base_link import BaseBusSession, BaseLink
 from drivers.scitos_can import (
     BatteryStatus,
+    EmergencyStopReset,
     EnableMotors,
     MotorStatus,
     ScitosCodec,
@@ -62,6 +63,41 @@ def test_velocity_is_clamped_paced_and_zero_after_the_watchdog() -> None:
     assert CODEC.decode(*again) == VelocityCommand(0.6, 0.0, 2)
     (stop,) = s.poll(100.6, 0.6).send  # no cmd_vel for 0.5 s
     assert CODEC.decode(*stop) == VelocityCommand(0.0, 0.0, 3)
+
+
+def _resets(frames: tuple[tuple[int, bytes], ...]) -> int:
+    return sum(isinstance(CODEC.decode(*f), EmergencyStopReset) for f in frames)
+
+
+def test_a_bump_is_reset_by_the_driver_after_its_hold_and_again_while_it_stays() -> None:
+    core = BaseDriverCore(LIMITS, bumper_reset_after_s=5.0)
+    s = BaseBusSession(core, CODEC)
+    s.open(0.0)
+    bumped = CODEC.encode_motor_status(MotorStatus(normal=False, motors_enabled=False, bumper=True))
+    clear = CODEC.encode_motor_status(MotorStatus(normal=True, motors_enabled=True))
+    s.on_frame(*bumped, 10.0)
+    assert _resets(s.poll(0.0, 14.9).send) == 0
+    assert _resets(s.poll(0.0, 15.0).send) == 1
+    assert _resets(s.poll(0.0, 15.1).send) == 0
+    s.on_frame(*bumped, 16.0)  # still pressed against the door leaf
+    assert _resets(s.poll(0.0, 20.0).send) == 1 and core.bumper_resets == 2
+    s.on_frame(*clear, 20.5)
+    assert _resets(s.poll(0.0, 40.0).send) == 0
+
+
+def test_a_bump_waits_for_a_person_by_default_and_so_does_the_estop_button() -> None:
+    s = session()
+    s.open(0.0)
+    s.on_frame(*CODEC.encode_motor_status(MotorStatus(motors_enabled=False, bumper=True)), 1.0)
+    assert _resets(s.poll(0.0, 1e6).send) == 0
+    core = BaseDriverCore(LIMITS, bumper_reset_after_s=5.0)
+    b = BaseBusSession(core, CODEC)
+    b.open(0.0)
+    b.on_frame(*CODEC.encode_motor_status(MotorStatus(motors_enabled=False, bumper=True,
+                                                      estop_button=True)), 1.0)
+    assert _resets(b.poll(0.0, 1e6).send) == 0
+    with pytest.raises(ValueError, match="bumper_reset_after_s"):
+        BaseDriverCore(LIMITS, bumper_reset_after_s=-1.0)
 
 
 def test_the_base_is_lost_without_odometry_after_the_timeout() -> None:
