@@ -197,16 +197,24 @@ class ScipSession:
 
 
 class StaleMonitor:
-    """Stale when no scan arrived within ``periods`` scan periods of the last one; before
-    the first scan of a connection, within ``first_scan_grace_s`` of connecting (the
-    set-up round trips) if that is longer."""
+    """Stale when no scan arrived within ``periods`` scan periods of the last one, and
+    not before ``min_stale_s``; before the first scan of a connection, within
+    ``first_scan_grace_s`` of connecting (the set-up round trips) if that is longer.
+
+    Going stale reconnects, which costs the set-up round trips and the scans meanwhile,
+    so it is for a connection that is gone, not for a host too busy to read for a few
+    periods: three 25 ms periods is a gap that a loaded 2-core PC makes often, and
+    reconnecting on it starves the localiser of the scans that do come.
+    """
 
     def __init__(
-        self, scan_period_s: float = 0.025, periods: float = 3.0, first_scan_grace_s: float = 1.0
+        self, scan_period_s: float = 0.025, periods: float = 3.0, first_scan_grace_s: float = 1.0,
+        min_stale_s: float = 1.0,
     ) -> None:
         self.scan_period_s = scan_period_s
         self.periods = periods
         self.first_scan_grace_s = first_scan_grace_s
+        self.min_stale_s = min_stale_s
         self._last: float | None = None
         self._seen_scan = False
         self.stale_events = 0
@@ -214,7 +222,7 @@ class StaleMonitor:
 
     @property
     def limit_s(self) -> float:
-        return self.scan_period_s * self.periods
+        return max(self.scan_period_s * self.periods, self.min_stale_s)
 
     def reset(self, now_s: float) -> None:
         """A new connection at ``now_s``: the first scan gets ``first_scan_grace_s``."""
@@ -337,6 +345,7 @@ class LaserReader:
         session: LaserSession | None = None,
         backoff: Backoff | None = None,
         stale_periods: float = 3.0,
+        min_stale_s: float = 1.0,
         on_stale: Callable[[], None] | None = None,
         on_drop: Callable[[str, int], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
@@ -349,7 +358,7 @@ class LaserReader:
         self.session: LaserSession = session if session is not None else ScipSession()
         self._drops_seen: dict[str, int] = dict(self.session.drops)
         self.backoff = backoff or Backoff(0.1, 2.0)
-        self.stale = StaleMonitor(periods=stale_periods)
+        self.stale = StaleMonitor(periods=stale_periods, min_stale_s=min_stale_s)
         self._clock = clock
         self._stop = threading.Event()
         self._sleep: Callable[[float], object] = sleep or self._stop.wait

@@ -49,7 +49,8 @@ class LaserDriverConfig:
     * ``skip``: SCIP ``MD`` scan interval: the sensor sends one scan in ``skip + 1``
       (a 40 Hz UST-10LX at ``skip: 3`` gives 10 Hz, enough for MCL and mapping, and a
       quarter of the decoding); unused for the S300.
-    * ``stale_periods``: no scan for this many scan periods drops and reopens the link.
+    * ``stale_periods``, ``min_stale_s``: no scan for this many scan periods, and for
+      at least ``min_stale_s`` seconds, drops and reopens the link.
     * ``read_timeout_s``: how long one read blocks, s.
     * ``s300_inverted``: the S300 is mounted upside down.
     * ``stamp``: how scans are stamped (:class:`drivers.timesync.StampSource`):
@@ -69,6 +70,7 @@ class LaserDriverConfig:
     cluster: int = 1
     skip: int = 0
     stale_periods: float = 3.0
+    min_stale_s: float = 1.0
     read_timeout_s: float = 0.02
     s300_inverted: bool = False
     stamp: Literal["estimate", "device", "receipt"] = "estimate"
@@ -87,6 +89,8 @@ class LaserDriverConfig:
             raise ValueError("laser.skip must be within 0..9")
         if not self.stale_periods > 0 or not self.read_timeout_s > 0:
             raise ValueError("laser.stale_periods and laser.read_timeout_s must be positive")
+        if not self.min_stale_s >= 0:
+            raise ValueError("laser.min_stale_s must be >= 0")
         if self.range_max_m is not None and not self.range_max_m > 0:
             raise ValueError("laser.range_max_m must be positive")
 

@@ -104,7 +104,7 @@ class DriverNode(Node):
             self.laser = LaserReader(
                 lambda: lasers.open_link(c), self.publish_scan, session=lasers.make_session(c),
                 backoff=ports.Backoff(cfg.reconnect_initial_s, cfg.reconnect_max_s),
-                stale_periods=c.stale_periods,
+                stale_periods=c.stale_periods, min_stale_s=c.min_stale_s,
                 on_stale=lambda: self.drops.drop("laser_stale", "no scan within the limit"),
                 on_drop=self._on_laser_drop, sleep=self._stop.wait)
             self.spawn(self.laser.run, "laser")

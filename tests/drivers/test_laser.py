@@ -65,8 +65,19 @@ def test_timestamps_unwrap() -> None:
     assert b[0].timestamp_ms - a[0].timestamp_ms == 25
 
 
-def test_stale_within_three_periods() -> None:
+def test_stale_after_a_second_however_short_the_period() -> None:
     m = StaleMonitor(scan_period_s=0.025, periods=3, first_scan_grace_s=1.0)
+    m.reset(0.0)
+    m.scan(2.0)
+    assert not m.check(2.9)  # a busy host's gap of many periods is not a lost link
+    assert m.check(3.01)
+    slow = StaleMonitor(scan_period_s=0.5, periods=3)
+    slow.scan(0.0)
+    assert not slow.check(1.4) and slow.check(1.6)  # three periods, when longer
+
+
+def test_stale_within_three_periods() -> None:
+    m = StaleMonitor(scan_period_s=0.025, periods=3, first_scan_grace_s=1.0, min_stale_s=0.0)
     m.reset(0.0)
     assert not m.check(0.9)  # grace for the first scan
     assert m.check(1.01)
@@ -152,7 +163,7 @@ def test_reader_drops_a_stale_link() -> None:
         return calls.pop()
 
     reader = LaserReader(connect, lambda d: None, clock=Clock(), sleep=lambda s: None,
-                         on_stale=lambda: stale.append(1))
+                         on_stale=lambda: stale.append(1), min_stale_s=0.0)
     reader.run()
     assert stale == [1] and link.closed
     assert reader.stale.stale_events == 1
