@@ -39,7 +39,7 @@ def cmd_node(args: argparse.Namespace) -> int:
               f"(built-in: {', '.join(registry.NODES)})", file=sys.stderr)
         return 2
     registry.validate_node_config(stack, args.name)
-    registry.spec(args.name).run_function()(stack, args.name)
+    registry.resolve(stack, args.name).run_function()(stack, args.name)
     return 0
 
 

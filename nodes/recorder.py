@@ -75,6 +75,7 @@ class RecorderNode(Node):
         self.core = SessionRecorder(self.rec, self.ns, timeline, views, log=self.log,
                                     max_pending_bytes=int(cfg.max_pending_mib * 2**20))
         self._declared.append(self.session.declare_subscriber(f"{self.ns}/**", self._on_sample))
+        self.reads[f"{self.ns}/**"] = "*"
         self.spawn(lambda: self._work(self.core.step), "raw")
         self.spawn(lambda: self._work(self.core.step_maps), "maps")
         self.spawn(self._fetch_latched, "latched")

@@ -30,6 +30,7 @@ import numpy.typing as npt
 
 from planner import plugins
 from planner.costmap import Costmap, CostmapConfig, build_costmap, inscribed_radius
+from planner.global_planner import OmplPlannerConfig
 from planner.navigator import TERMINAL, Navigator, NavigatorConfig, NavInput, NavState, NavStep
 from planner.recovery import RecoveryConfig
 from planner.robot import RobotModel
@@ -80,7 +81,7 @@ class PlannerConfig:
 
     costmap: CostmapConfig = field(default_factory=lambda: CostmapConfig(inscribed_margin_m=0.08))
     global_planner: plugins.GlobalPlannerConfig = field(
-        default_factory=plugins.GlobalPlannerConfig)
+        default_factory=OmplPlannerConfig)
     ompl_seed: int | None = None
     controller: plugins.ControllerConfig = field(
         default_factory=lambda: plugins.ControllerConfig(safety_margin_m=0.03))

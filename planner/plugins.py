@@ -12,10 +12,10 @@ section being that plugin's parameters::
 configs; the strict config loader picks the member whose ``plugin`` matches. Recoveries
 are named by the actions of ``recovery.sequence``.
 
-To add a global planner (a grid A*, say): write the class, which satisfies
+To add a global planner: write the class, which satisfies
 :class:`~planner.seams.GlobalPlanner`, with a frozen config dataclass whose first field
-is ``plugin: Literal["astar"] = "astar"``; add that dataclass to the union
-``GlobalPlannerConfig`` and the class to ``GLOBAL_PLANNERS``.
+is ``plugin: Literal["name"] = "name"``; add that dataclass to the union
+``GlobalPlannerConfig`` and the class to ``GLOBAL_PLANNERS`` (as ``astar`` is).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
+from planner.astar import AStarPlanner, AStarPlannerConfig
 from planner.global_planner import OmplPlanner, OmplPlannerConfig
 from planner.local import DwaConfig, DwaController
 from planner.navigator import Navigator, NavigatorConfig
@@ -44,8 +45,9 @@ __all__ = [
 
 T = TypeVar("T")
 
-#: Every registered global planner's config (one member per plugin).
-GlobalPlannerConfig = OmplPlannerConfig
+#: Every registered global planner's config (one member per plugin; the first is the
+#: default when a section names no plugin).
+GlobalPlannerConfig = OmplPlannerConfig | AStarPlannerConfig
 #: Every registered controller's config (one member per plugin).
 ControllerConfig = DwaConfig
 
@@ -90,6 +92,7 @@ class Registry(Generic[T]):
 
 GLOBAL_PLANNERS: Registry[GlobalPlanner] = Registry("global_planner", {
     "ompl": Plugin(OmplPlannerConfig, lambda cfg, robot: OmplPlanner(cfg, robot)),
+    "astar": Plugin(AStarPlannerConfig, lambda cfg, robot: AStarPlanner(cfg, robot)),
 })
 
 CONTROLLERS: Registry[Controller] = Registry("controller", {

@@ -13,6 +13,11 @@
   *plus* costmap cost, so it trades some length for clearance by design.
 * ``<map>.controller_step_time_median`` / ``_p99``: one :class:`DwaController` step
   with a 1081-beam scan ray-cast in the map (target ≤ 5 ms).
+* ``<map>.astar.*``: the ``astar`` plugin (:mod:`planner.astar`) on the same pairs:
+  ``plan_time_median`` / ``_max`` (the whole query, search and corner pulling; target
+  ≤ 100 ms), ``success_rate`` (100 %), ``path_length_ratio_median`` / ``_p90``
+  (≤ 1.15), and ``cost_ratio_median``, its objective over OMPL's on the pairs both
+  solve (below 1: A* found the cheaper path).
 
 OMPL (through nanobind) prints reference-leak reports when the interpreter exits. A
 command-line wrapper should keep them from users: flush its output and leave with
@@ -32,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planner import gridsearch
+from planner.astar import AStarPlanner, AStarPlannerConfig
 from planner.costmap import Costmap, raycast
 from planner.global_planner import OmplPlanner, OmplPlannerConfig, StateSpaceType
 from planner.local import DwaConfig, DwaController
@@ -84,30 +90,44 @@ def run_planner_bench(
     controller_config: DwaConfig | None = None,
     controller_steps: int = 200,
     min_separation_m: float = 2.0,
+    astar_config: AStarPlannerConfig | None = None,
 ) -> list[Metric]:
     """Run the benchmark (see the module docstring) and return its metrics."""
     pcfg = planner_config or OmplPlannerConfig()
+    acfg = astar_config or AStarPlannerConfig(cost_weight=pcfg.cost_weight)
     ctrl = DwaController(controller_config)
     angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
     results: list[Metric] = []
     for name, cm in maps:
         planner = OmplPlanner(pcfg, costmap=cm)
+        astar = AStarPlanner(acfg, costmap=cm)
         graph = gridsearch.build_graph(cm)
         pairs = _sample_pairs(cm, planner, rng, pairs_per_map, min_separation_m)
         first_s: list[float] = []
         ratios: list[float] = []
-        ok = 0
+        a_time: list[float] = []
+        a_ratios: list[float] = []
+        cost_ratios: list[float] = []
+        ok = a_ok = 0
         for a, b, yaw in pairs:
             sx, sy = (float(v) for v in cm.cell_to_world(a[0], a[1]))
             gx, gy = (float(v) for v in cm.cell_to_world(b[0], b[1]))
             ref = gridsearch.shortest_path(graph, a, [b])[0]
+            ref_len = ref.length_m if ref is not None and ref.length_m > 0 else math.nan
             plan = planner.plan((sx, sy, yaw), (gx, gy, yaw))
-            if isinstance(plan, PlanFailed):
-                continue
-            ok += 1
-            first_s.append(plan.time_to_first_solution_s)
-            if ref is not None and ref.length_m > 0:
-                ratios.append(plan.length_m / ref.length_m)
+            if not isinstance(plan, PlanFailed):
+                ok += 1
+                first_s.append(plan.time_to_first_solution_s)
+                ratios.append(plan.length_m / ref_len)
+            other = astar.plan((sx, sy, yaw), (gx, gy, yaw))
+            if not isinstance(other, PlanFailed):
+                a_ok += 1
+                a_time.append(other.planning_time_s)
+                a_ratios.append(other.length_m / ref_len)
+                if not isinstance(plan, PlanFailed) and plan.cost > 0:
+                    cost_ratios.append(other.cost / plan.cost)
+        ratios = [r for r in ratios if math.isfinite(r)]
+        a_ratios = [r for r in a_ratios if math.isfinite(r)]
         n = max(len(pairs), 1)
         results += [
             _metric(f"{name}.pairs", len(pairs), "count", None),
@@ -131,8 +151,26 @@ def run_planner_bench(
                 None,
             ),
         ]
+        results += [
+            _metric(f"{name}.astar.plan_time_median", _ms_median(a_time), "ms", "<= 100"),
+            _metric(f"{name}.astar.plan_time_max", 1e3 * max(a_time) if a_time else math.nan,
+                    "ms", None),
+            _metric(f"{name}.astar.success_rate", 100.0 * a_ok / n, "%", "100"),
+            _metric(f"{name}.astar.path_length_ratio_median", _median(a_ratios), "x", "<= 1.15"),
+            _metric(f"{name}.astar.path_length_ratio_p90",
+                    float(np.percentile(a_ratios, 90)) if a_ratios else math.nan, "x", None),
+            _metric(f"{name}.astar.cost_ratio_median", _median(cost_ratios), "x", None),
+        ]
         results += _controller_bench(name, cm, planner, ctrl, angles, rng, controller_steps)
     return results
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values)) if values else math.nan
+
+
+def _ms_median(values_s: list[float]) -> float:
+    return 1e3 * _median(values_s)
 
 
 def _controller_bench(

@@ -39,6 +39,9 @@ def _coerce(tp: Any, value: Any, where: str, source: str) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
+        member = _plugin_member(args, value, where, source)
+        if member is not None:
+            return from_mapping(member, value, source, where)
         errors = []
         for arg in args:
             if arg is type(None):
@@ -111,6 +114,33 @@ def _coerce(tp: Any, value: Any, where: str, source: str) -> Any:
     raise ConfigError(f"{source}: {where} has an unsupported type {_type_name(tp)}")
 
 
+def _plugin_name(cls: Any) -> str | None:
+    """The registered name of a plugin config: its ``plugin: Literal["name"]`` field."""
+    if not (dataclasses.is_dataclass(cls) and isinstance(cls, type)):
+        return None
+    hint = typing.get_type_hints(cls).get("plugin")
+    if typing.get_origin(hint) is Literal and len(typing.get_args(hint)) == 1:
+        name = typing.get_args(hint)[0]
+        return name if isinstance(name, str) else None
+    return None
+
+
+def _plugin_member(args: tuple[Any, ...], value: Any, where: str, source: str) -> Any:
+    """The member of a union of plugin configs that a mapping's ``plugin`` names (the
+    first member when it names none), or None when the union is not one of plugin
+    configs. Dispatching on the name, rather than trying each member, keeps the error
+    about the chosen plugin's own keys."""
+    members = [a for a in args if a is not type(None)]
+    names = [_plugin_name(a) for a in members]
+    if not members or any(n is None for n in names) or not isinstance(value, Mapping):
+        return None
+    chosen = value.get("plugin", names[0])
+    for name, member in zip(names, members, strict=True):
+        if name == chosen:
+            return member
+    raise ConfigError(f"{source}: {where}.plugin must be one of {names}, got {chosen!r}")
+
+
 def from_mapping(cls: type[T], data: Mapping[str, Any], source: str, where: str = "") -> T:
     """Build the frozen dataclass ``cls`` from ``data``, refusing unknown keys.
 
@@ -175,6 +205,9 @@ class ZenohConfig:
         multicast_scouting: off by default; the robot's network is not ours to flood.
         connect_timeout_s: how long a client waits for the router at start-up (the
             launcher starts nodes right after the router; a robot may boot in any order).
+        router_connect: other routers the embedded router connects to (the server's,
+            from the robot's onboard PC, say), so that the nodes behind each reach the
+            others'; it keeps retrying while they are down.
     """
 
     mode: Literal["client", "peer"] = "client"
@@ -183,6 +216,7 @@ class ZenohConfig:
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
     connect_timeout_s: float = 30.0
+    router_connect: tuple[str, ...] = ()
 
     def endpoints(self) -> tuple[str, ...]:
         return self.connect or self.router_listen
@@ -194,15 +228,23 @@ class NodeEntry:
 
     Attributes:
         enabled: start this node with ``fremen-nav up``.
-        command: run this argv instead of the built-in node (another implementation
-            that speaks the same keys); ``{config}`` is replaced by the config path.
+        implementation: which built-in implementation of the node's role runs
+            (:mod:`nodes.runtime.registry`; None: the role's default), e.g.
+            ``ground_truth`` for the localiser in simulation.
+        command: run this argv instead of a built-in node (a program of one's own that
+            speaks the role's keys); ``{config}`` is replaced by the config path.
     """
 
     enabled: bool = True
+    implementation: str | None = None
     command: tuple[str, ...] = ()
 
+    def __post_init__(self) -> None:
+        if self.implementation is not None and self.command:
+            raise ValueError("give either implementation or command, not both")
 
-LAUNCHER_KEYS = ("enabled", "command")
+
+LAUNCHER_KEYS = ("enabled", "implementation", "command")
 
 
 @dataclass(frozen=True)

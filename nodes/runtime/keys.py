@@ -83,6 +83,16 @@ def liveliness_pattern(ns: str) -> str:
     return f"{ns}/@node/*"
 
 
+def node_info_key(ns: str, node_name: str) -> str:
+    """The queryable each running node answers with a JSON description of itself (its
+    implementation, declared keys and types, last warning): ``fremen-nav status``."""
+    return f"{ns}/@node/{node_name}/info"
+
+
+def node_info_pattern(ns: str) -> str:
+    return f"{ns}/@node/*/info"
+
+
 def topic_for_suffix(suffix: str) -> Topic | None:
     """The registered topic for a key suffix, e.g. for the recorder and replay."""
     for t in TOPICS:

@@ -79,7 +79,7 @@ class Launcher:
                         f"{self.config_path}: no built-in node {name!r} "
                         f"(built-in: {', '.join(sorted(registry.NODES))}); give it a command"
                     )
-                registry.validate_node_config(self.stack, name)
+                registry.validate_node_config(self.stack, name)  # and its implementation
             self.children.append(Child(name, node_argv(self.stack, name, self.config_path)))
         self.with_router = with_router
         self.router: Any = None
@@ -87,8 +87,10 @@ class Launcher:
 
     def start(self) -> None:
         if self.with_router:
-            self.router = open_router(self.stack.zenoh.router_listen)
-            log.info("router listening on %s", ", ".join(self.stack.zenoh.router_listen))
+            zc = self.stack.zenoh
+            self.router = open_router(zc.router_listen, zc.router_connect)
+            log.info("router listening on %s%s", ", ".join(zc.router_listen),
+                     f", connecting to {', '.join(zc.router_connect)}" if zc.router_connect else "")
         for child in self.children:
             self._spawn(child)
 

@@ -12,8 +12,10 @@ import collections
 import json
 import logging
 import math
+import os
 import queue
 import signal
+import socket
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -53,12 +55,15 @@ def zenoh_config(
     return cfg
 
 
-def open_router(endpoints: tuple[str, ...]) -> zenoh.Session:
-    """An embedded router: a Zenoh session in router mode listening on ``endpoints``."""
+def open_router(endpoints: tuple[str, ...], connect: tuple[str, ...] = ()) -> zenoh.Session:
+    """An embedded router: a Zenoh session in router mode listening on ``endpoints`` and
+    connected to the routers at ``connect`` (retried in the background while they are
+    down, so that the machines of a deployment may boot in any order). No multicast
+    scouting: routers find each other only by these endpoints."""
     cfg = zenoh.Config()
     cfg.insert_json5("mode", '"router"')
     cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints)))
-    cfg.insert_json5("connect/endpoints", "[]")
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     return zenoh.open(cfg)
 
@@ -157,10 +162,15 @@ class Node:
         self._sim_time: float | None = None
         self._tick = threading.Condition()
         #: This node's log records on ``{ns}/rosout`` (the recorder keeps them).
+        #: What this node declared, key → type, for ``{ns}/@node/{name}/info``.
+        self.reads: dict[str, str] = {}
+        self.writes: dict[str, str] = {}
+        self.serves: dict[str, tuple[str | None, str]] = {}
         self.rosout = rosout.install(self.log, self.publisher(keys.ROSOUT).put, self.now, name)
         if stack.use_sim_time:
             self.subscribe(keys.CLOCK, self._on_clock)
         self._token: Any = None
+        self._started_s = time.time()
 
     # ------------------------------------------------------------------ time
     def _on_clock(self, msg: Any) -> None:
@@ -206,6 +216,7 @@ class Node:
     def publisher(self, topic: keys.Topic, *, latched: bool = False) -> TypedPublisher:
         pub = TypedPublisher(self, topic, latched)
         self._declared.append(pub)
+        self.writes[pub.key] = topic.msgtype
         return pub
 
     def subscribe(
@@ -244,6 +255,7 @@ class Node:
                 self.log.exception("handler for %s failed", key)
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.reads[key] = topic.msgtype
         if latched:
             def fetch() -> None:
                 for reply in self.session.get(key, timeout=2.0):
@@ -291,6 +303,7 @@ class Node:
                     query.drop()
 
         self._declared.append(self.session.declare_queryable(key, on_query))
+        self.serves[key] = (service.request_type, service.reply_type)
         self.spawn(work, name=f"serve-{service.suffix}")
 
     def _answer(self, service: keys.Service, key: str, handler: Callable[..., Any], query: Any) -> None:
@@ -456,9 +469,36 @@ class Node:
         peer that waits for the token never queries a half-built node.
         """
         if self._token is None:
+            self._declared.append(self.session.declare_queryable(
+                keys.node_info_key(self.ns, self.name), self._answer_info))
             key = keys.liveliness_key(self.ns, self.name)
             self._token = self.session.liveliness().declare_token(key)
             self.log.info("running as %s", key)
+
+    def info(self) -> dict[str, Any]:
+        """What ``{ns}/@node/{name}/info`` answers: the node's implementation, process,
+        declared keys with their types, dropped inputs and its last warning or error."""
+        try:
+            implementation = self.stack.node_entry(self.name).implementation
+        except ValueError:
+            implementation = None
+        return {
+            "name": self.name, "implementation": implementation, "pid": os.getpid(),
+            "host": socket.gethostname(), "started_unix_s": self._started_s,
+            "clock_s": self.now(), "publishes": dict(self.writes),
+            "subscribes": dict(self.reads),
+            "serves": {k: list(v) for k, v in self.serves.items()},
+            "drops": dict(self.drops.counts), "last_warning": self.rosout.last_warning,
+        }
+
+    def _answer_info(self, query: zenoh.Query) -> None:
+        try:
+            payload = json.dumps(self.info()).encode()
+        except Exception as exc:  # an introspection reply is never worth a crash
+            query.reply_err(f"info failed: {exc!r}".encode())
+            return
+        query.reply(keys.node_info_key(self.ns, self.name), payload,
+                    encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def close(self) -> None:
         self._stop.set()

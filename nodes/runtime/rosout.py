@@ -59,6 +59,8 @@ class RosoutHandler(logging.Handler):
         self._closed = False
         self.dropped = 0
         self.published = 0
+        #: The last record at WARN or above: stamp_s, level (ROS), logger, first line.
+        self.last_warning: dict[str, Any] | None = None
         self._tokens = float(max_queue)
         self._worker = threading.Thread(target=self._run, name=f"{node_name}-rosout", daemon=True)
         self._worker.start()
@@ -75,6 +77,10 @@ class RosoutHandler(logging.Handler):
         except Exception:
             self.dropped += 1
             return
+        if item[1] >= logging.WARNING:
+            self.last_warning = {"stamp_s": item[0], "level": item[1],
+                                 "logger": item[2].removeprefix("fremen_nav."),
+                                 "msg": text.split("\n", 1)[0]}
         with self._cond:
             if self._closed or len(self._queue) >= self._max_queue:
                 self.dropped += 1
