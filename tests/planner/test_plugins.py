@@ -55,10 +55,34 @@ def test_recoveries_for_the_sequence() -> None:
 
 
 def test_unknown_names_and_wrong_configs_are_refused() -> None:
-    with pytest.raises(ValueError, match="no global_planner plugin 'astar' .*ompl"):
+    with pytest.raises(ValueError, match="no global_planner plugin 'dijkstra' .*ompl"):
+        plugins.GLOBAL_PLANNERS.create("dijkstra", OmplPlannerConfig(), ROBOT)
+    with pytest.raises(TypeError, match="takes a AStarPlannerConfig"):
         plugins.GLOBAL_PLANNERS.create("astar", OmplPlannerConfig(), ROBOT)
     with pytest.raises(TypeError, match="takes a DwaConfig"):
         plugins.CONTROLLERS.create("dwa", OmplPlannerConfig(), ROBOT)
+
+
+def test_a_planner_section_selects_its_plugin_by_name() -> None:
+    from nodes.runtime.config import ConfigError, from_mapping
+    from planner.astar import AStarPlannerConfig
+    from planner.nav_link import PlannerConfig
+
+    cfg = from_mapping(PlannerConfig, {"global_planner": {"plugin": "astar", "smooth": False}},
+                       "t.yaml")
+    assert cfg.global_planner == AStarPlannerConfig(smooth=False)
+    assert isinstance(from_mapping(PlannerConfig, {"global_planner": {"cost_weight": 1.0}},
+                                   "t.yaml").global_planner, OmplPlannerConfig)
+    # The error is about the chosen plugin's keys, not every member's.
+    with pytest.raises(ConfigError, match=r"t.yaml: .*global_planner.*refine_time_s"):
+        from_mapping(PlannerConfig, {"global_planner": {"plugin": "astar",
+                                                        "refine_time_s": 1.0}}, "t.yaml")
+    with pytest.raises(ConfigError, match=r"t.yaml: .*plugin must be one of .*'dijkstra'"):
+        from_mapping(PlannerConfig, {"global_planner": {"plugin": "dijkstra"}}, "t.yaml")
+    from planner.astar import AStarPlanner
+
+    nav = plugins.make_navigator(planner=AStarPlannerConfig(), robot=ROBOT)
+    assert isinstance(nav.planner, AStarPlanner) and nav.planner.robot is ROBOT
 
 
 def test_make_navigator_wires_the_plugins() -> None:
