@@ -1,8 +1,8 @@
 """The ``fremen-nav`` command line.
 
-Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``record`` (the
-recorder), ``replay`` (a recorded session), ``demo``, ``map`` (import / predict / info),
-``bench``, ``experiment`` (door / carmen) and ``import`` (carmen, rosbag).
+Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``status`` (the live
+nodes), ``record`` (the recorder), ``replay`` (a recorded session), ``demo``, ``map``
+(import / predict / info), ``bench``, ``experiment`` (door / carmen) and ``import`` (carmen, rosbag).
 """
 
 from __future__ import annotations
@@ -41,6 +41,32 @@ def cmd_node(args: argparse.Namespace) -> int:
     registry.validate_node_config(stack, args.name)
     registry.resolve(stack, args.name).run_function()(stack, args.name)
     return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from nodes.runtime.config import ZenohConfig
+    from nodes.runtime.node import zenoh_config
+    from nodes.tools.status import collect
+
+    ns = args.ns
+    expected = list(_key_list(args.expect) or ())
+    zc = ZenohConfig()
+    if args.config:
+        stack = load_stack(args.config)
+        ns = ns or stack.namespace
+        zc = stack.zenoh
+        if args.expect is None:
+            expected = [n for n in stack.nodes if stack.node_entry(n).enabled]
+    connect = (args.connect,) if args.connect else zc.endpoints() or ("tcp/127.0.0.1:7447",)
+    session = zenoh.open(zenoh_config(zc, mode="client", connect=connect, listen=()))
+    try:
+        report = collect(session, ns or "robot", args.window, tuple(expected))
+    finally:
+        session.close()
+    print(json.dumps(report.as_json(), indent=1) if args.json else report.text())
+    return 0 if report.ok else 1
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -275,6 +301,18 @@ def build_parser() -> argparse.ArgumentParser:
     node.add_argument("name")
     node.add_argument("--config", required=True)
     node.set_defaults(func=cmd_node)
+
+    st = sub.add_parser("status", help="the live nodes with their keys, message rates and "
+                        "last error; exits 1 when an expected node is missing")
+    st.add_argument("--config", default=None, help="a stack config: its namespace, router "
+                    "and enabled nodes (the expected ones unless --expect)")
+    st.add_argument("--connect", default=None, help="the router's endpoint "
+                    "(default: the config's, else tcp/127.0.0.1:7447)")
+    st.add_argument("--ns", default=None, help="the namespace (default: the config's, else robot)")
+    st.add_argument("--expect", default=None, help="comma-separated node names that must be alive")
+    st.add_argument("--window", type=float, default=2.0, help="seconds to measure rates over")
+    st.add_argument("--json", action="store_true", help="print the report as JSON")
+    st.set_defaults(func=cmd_status)
 
     rec = sub.add_parser("record", help="run the recorder: everything on {ns}/** into rerun")
     rec.add_argument("config")
