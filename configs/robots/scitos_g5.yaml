@@ -29,9 +29,18 @@ laser:                      # Hokuyo UST-10LX, 0.15 m ahead of the axle
   range_min_m: 0.06
   range_max_m: 10.0
   scan_period_s: 0.025
+# laser:                    # or a SICK S300 (the driver's laser.kind: s300)
+#   mount: [0.15, 0.0, 0.0]
+#   frame_id: laser
+#   num_beams: 541
+#   fov_rad: 4.71238898038469
+#   range_min_m: 0.1
+#   range_max_m: 30.0
+#   scan_period_s: 0.04
 
 dock:                       # the charging station in the map frame, and how to leave it
-  pose: [0.55, 9.75, 0.0]   # base_link on the charger (the simulated office's dock)
+  pose: [0.55, 9.75, 0.0]   # base_link on the charger (the simulated office's dock; on
+                            #   the robot, FILL IN its pose in the building's map)
   undock_distance_m: 0.6
   tolerance_m: 0.1          # the charger makes contact within this of the dock pose
   yaw_tolerance_rad: 0.2
