@@ -24,7 +24,7 @@ from typing import Any
 import zenoh
 
 from fremen.localisation.events import Outputs
-from nodes.runtime import keys, messages, rosout
+from nodes.runtime import keys, messages, registry, rosout
 from nodes.runtime.config import StackConfig, ZenohConfig
 from nodes.runtime.inputs import Mailbox
 from nodes.runtime.robot import RobotDescription, load_robot
@@ -479,7 +479,8 @@ class Node:
         """What ``{ns}/@node/{name}/info`` answers: the node's implementation, process,
         declared keys with their types, dropped inputs and its last warning or error."""
         try:
-            implementation = self.stack.node_entry(self.name).implementation
+            implementation = self.stack.node_entry(self.name).implementation or \
+                registry.default_implementation(self.name)
         except ValueError:
             implementation = None
         return {

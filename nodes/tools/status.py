@@ -19,6 +19,7 @@ and the command exits 1.
 
 from __future__ import annotations
 
+import datetime
 import json
 import threading
 import time
@@ -113,7 +114,8 @@ def _short(key: str, ns: str) -> str:
 
 def _warning_text(w: dict[str, Any]) -> str:
     level = LEVEL_NAMES.get(int(w.get("level", 0)), str(w.get("level")))
-    return f"{level} at {float(w.get('stamp_s', 0.0)):.1f} s ({w.get('logger')}): {w.get('msg')}"
+    stamp = datetime.datetime.fromtimestamp(float(w.get("stamp_s", 0.0)), datetime.UTC)
+    return f"{level} at {stamp.isoformat(timespec='seconds')} ({w.get('logger')}): {w.get('msg')}"
 
 
 def _later(a: dict[str, Any] | None, b: dict[str, Any] | None) -> dict[str, Any] | None:
