@@ -478,13 +478,8 @@ class Node:
     def info(self) -> dict[str, Any]:
         """What ``{ns}/@node/{name}/info`` answers: the node's implementation, process,
         declared keys with their types, dropped inputs and its last warning or error."""
-        try:
-            implementation = self.stack.node_entry(self.name).implementation or \
-                registry.default_implementation(self.name)
-        except ValueError:
-            implementation = None
         return {
-            "name": self.name, "implementation": implementation, "pid": os.getpid(),
+            "name": self.name, "implementation": registry.implementation_of(type(self).__module__), "pid": os.getpid(),
             "host": socket.gethostname(), "started_unix_s": self._started_s,
             "clock_s": self.now(), "publishes": dict(self.writes),
             "subscribes": dict(self.reads),

@@ -79,6 +79,16 @@ def default_implementation(role: str) -> str:
     return next(iter(_implementations(role)))
 
 
+def implementation_of(module: str) -> str | None:
+    """The implementation name whose node lives in ``module``, e.g. ``ground_truth`` for
+    ``nodes.gt_localiser`` (None: not a built-in node)."""
+    for impls in IMPLEMENTATIONS.values():
+        for name, s in impls.items():
+            if s.module == module:
+                return name
+    return None
+
+
 def _implementations(role: str) -> dict[str, NodeSpec]:
     try:
         return IMPLEMENTATIONS[role]
@@ -112,8 +122,14 @@ def resolve(stack: StackConfig, name: str) -> NodeSpec:
 
 def validate_node_config(stack: StackConfig, name: str) -> Any:
     """The typed config of built-in node ``name`` for the implementation its section
-    selects; raises ConfigError on a bad section."""
-    cls = resolve(stack, name).config_type()
+    selects; raises ConfigError on a bad section, or on an implementation for simulation
+    only in a stack without ``use_sim_time`` (a robot has no ground truth to read)."""
+    s = resolve(stack, name)
+    if s.simulation_only and not stack.use_sim_time:
+        raise ConfigError(f"{stack.source}: nodes.{name}: implementation "
+                          f"{stack.node_entry(name).implementation!r} runs only in simulation "
+                          "(use_sim_time: true)")
+    cls = s.config_type()
     if cls is None:
         return None
     return stack.node_config(name, cls)

@@ -59,3 +59,36 @@ def test_a_wrong_key_in_a_shipped_config_names_key_and_file(tmp_path: Path) -> N
     bad.write_text(yaml.safe_dump(doc))
     with pytest.raises(ConfigError, match=r"robot.yaml: nodes.localiser: .*'slam'.*mcl"):
         registry.resolve(load_stack(bad), "localiser")
+
+
+def test_a_simulation_only_implementation_is_refused_on_a_robot(tmp_path: Path) -> None:
+    doc = {"namespace": "r", "use_sim_time": False,
+           "nodes": {"localiser": {"implementation": "ground_truth"}}}
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError, match=r"robot.yaml: nodes.localiser: .*'ground_truth' runs "
+                                          r"only in simulation"):
+        registry.validate_node_config(load_stack(path), "localiser")
+    doc["use_sim_time"] = True
+    path.write_text(yaml.safe_dump(doc))
+    assert registry.validate_node_config(load_stack(path), "localiser").pose_period_s > 0
+
+
+def test_the_example_node_uses_no_project_code() -> None:
+    """examples/ speak the contract with zenoh and rosbags alone (numpy: rosbags' arrays)."""
+    import ast
+    import sys
+
+    allowed = {"zenoh", "rosbags", "numpy"} | set(sys.stdlib_module_names)
+    examples = sorted((REPO / "examples").glob("*.py"))
+    assert examples
+    for path in examples:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            else:
+                continue
+            for name in names:
+                assert name.split(".")[0] in allowed, f"{path.name} imports {name}"

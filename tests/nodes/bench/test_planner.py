@@ -53,5 +53,9 @@ def test_run_planner_bench_shape() -> None:
     by = {m["name"]: m for m in res}
     assert by["toy.success_rate"]["value"] == 100.0
     assert by["toy.path_length_ratio_median"]["value"] < 1.3
+    # The grid A* plugin on the same pairs, at the thresholds the bench's targets state.
+    assert by["toy.astar.success_rate"]["value"] == 100.0
+    assert by["toy.astar.path_length_ratio_median"]["value"] <= 1.15
+    assert by["toy.astar.cost_ratio_median"]["value"] <= 1.0 + 1e-6
     for m in res:
         assert set(m) == {"name", "value", "unit", "target"}
