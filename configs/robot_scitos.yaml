@@ -27,7 +27,8 @@ nodes:
     can:
       interface: socketcan          # the kernel's CAN (python-can); no socketcand needed
       channel: can0
-      dbc_path: configs/scitos_g5.dbc
+      dbc_path: configs/scitos_g5.dbc   # its identifiers are placeholders: FILL IN the
+                                        #   base's real ones (README, "The robot's hardware")
       enable_motors_on_connect: true
       base_timeout_s: 1.0
       cmd_period_s: 0.05

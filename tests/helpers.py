@@ -115,3 +115,23 @@ def launched(config: Path, *, unprivileged_files: bool = False,
                 proc.wait()
         if proc.stdout is not None:
             proc.stdout.close()
+
+
+@contextlib.contextmanager
+def launched_logged(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """``fremen-nav up CONFIG`` with its output and its nodes' in the file ``log`` (a pipe
+    nobody reads would stall a chatty stack); stopped with SIGINT like Ctrl-C."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with log.open("wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)],
+                                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()

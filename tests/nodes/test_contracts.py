@@ -16,6 +16,7 @@ import os
 import queue
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,13 +25,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 import zenoh
 
 from nodes.runtime import keys, messages, registry, roles
 from nodes.runtime.config import ZenohConfig
 from nodes.runtime.node import wait_for_nodes, zenoh_config
 from nodes.tools.status import node_info
-from tests.helpers import REPO, launched, wait_until, write_stack
+from tests.helpers import REPO, launched_logged, wait_until, write_stack
 
 NS = "c"
 RES = 0.1
@@ -122,6 +124,7 @@ def _exercise_localiser(f: Feeder) -> None:
 
     def poke() -> None:
         now = time.time()
+        f.put(keys.CLOCK, messages.msg_class(keys.CLOCK.msgtype)(clock=messages.stamp(now)))
         f.map(now)
         f.stamped_pose(keys.INITIAL_POSE, (2.0, 2.0, 0.0), now)
         f.stamped_pose(keys.GROUND_TRUTH, (2.0, 2.0, 0.0), now)
@@ -163,6 +166,11 @@ class Case:
     @property
     def implementation(self) -> str | None:
         return self.section.get("implementation")
+
+    @property
+    def simulation_only(self) -> bool:
+        impl = self.implementation
+        return impl is not None and registry.spec(self.role, impl).simulation_only
 
 
 PLANNER_FAST = {"global_planner": {"plugin": "ompl", "time_budget_s": 0.5,
@@ -227,7 +235,19 @@ def test_implementation_keeps_its_role_contract_and_survives_a_restart(
     if "command" in section:
         section["command"] = [*section["command"], "--connect", endpoint]
     cfg = write_stack(tmp_path / "stack.yaml", endpoint, {case.role: section}, ns=NS)
-    with launched(cfg):
+    if case.simulation_only:  # on the simulator's clock, which the feeder publishes
+        doc = yaml.safe_load(cfg.read_text())
+        cfg.write_text(yaml.safe_dump({**doc, "use_sim_time": True}))
+    log = tmp_path / "up.log"
+    try:
+        _run_case(case, role, cfg, log, endpoint)
+    except BaseException:
+        print(log.read_text(errors="replace")[-4000:])
+        raise
+
+
+def _run_case(case: Case, role: roles.Role, cfg: Path, log: Path, endpoint: str) -> None:
+    with launched_logged(cfg, log):
         session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
         feeder = Feeder(session)
         try:
@@ -236,9 +256,7 @@ def test_implementation_keeps_its_role_contract_and_survives_a_restart(
             wait_for_nodes(session, NS, [case.role], timeout_s=60)
             info = node_info(session, NS, case.role)
             assert info is not None and info["name"] == case.role
-            spec_sim = case.implementation is not None and registry.spec(
-                case.role, case.implementation).simulation_only
-            _check_declared(info, role, simulation=spec_sim)
+            _check_declared(info, role, simulation=case.simulation_only)
             case.exercise(feeder)
 
             pid = int(info["pid"])
@@ -262,8 +280,6 @@ def test_implementation_keeps_its_role_contract_and_survives_a_restart(
 
 class _TokenWatch:
     def __init__(self, session: zenoh.Session, name: str) -> None:
-        import threading
-
         self.deleted = threading.Event()
         key = keys.liveliness_key(NS, name)
 

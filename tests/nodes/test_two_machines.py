@@ -13,14 +13,10 @@ expects is not running. The recorder on the server writes the robot's messages.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import queue
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +30,7 @@ from nodes.runtime.config import ZenohConfig
 from nodes.runtime.node import free_tcp_port, wait_for_nodes, zenoh_config
 from nodes.runtime.timebase import parse_time
 from nodes.runtime.worldfile import load_world
-from tests.helpers import REPO
+from tests.helpers import REPO, launched_logged
 
 NS = "two"
 START_ISO = "2016-03-07T10:00:00"
@@ -43,24 +39,6 @@ GOAL = (3.0, 9.75, 0.0)
 RES = 0.05
 ROBOT_NODES = ["sim", "driver", "localiser", "planner"]
 SERVER_NODES = ["map_server", "recorder"]
-
-
-@contextlib.contextmanager
-def up(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """``fremen-nav up CONFIG``, its output (and its nodes') into ``log``."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with log.open("wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)],
-                                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
-        try:
-            yield proc
-        finally:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 def _configs(tmp: Path, a: str, b: str) -> tuple[Path, Path]:
@@ -112,7 +90,7 @@ def test_robot_and_server_on_two_routers_close_the_loop(tmp_path: Path) -> None:
     server_cfg, robot_cfg = _configs(tmp_path, a, b)
     logs = tmp_path / "server.log", tmp_path / "robot.log"
     try:
-        with up(server_cfg, logs[0]), up(robot_cfg, logs[1]):
+        with launched_logged(server_cfg, logs[0]), launched_logged(robot_cfg, logs[1]):
             _check_loop(a, b)
     except BaseException:
         for log in logs:

@@ -99,3 +99,22 @@ nodes:
     p = write(tmp_path, "nodes: {planner: {global_planner: {planner: astar}}}\n")
     with pytest.raises(ConfigError, match="nodes.planner.global_planner.planner must be one of"):
         load_stack(p).node_config("planner", PlannerNodeConfig)
+
+
+def test_a_node_section_picks_an_implementation_or_a_command_not_both(tmp_path):
+    from nodes.runtime import registry
+
+    p = write(tmp_path, "nodes: {localiser: {implementation: ground_truth, command: [x]}}\n")
+    with pytest.raises(ConfigError, match="either implementation or command") as exc:
+        load_stack(p).node_entry("localiser")
+    assert str(p) in str(exc.value)
+    p = write(tmp_path, "use_sim_time: true\n"
+                        "nodes: {localiser: {implementation: ground_truth, std_xy_m: 0.02}}\n")
+    stack = load_stack(p)
+    assert registry.resolve(stack, "localiser").module == "nodes.gt_localiser"
+    assert registry.validate_node_config(stack, "localiser").std_xy_m == 0.02
+    # The section is the chosen implementation's: the MCL's keys are unknown to it.
+    p = write(tmp_path, "use_sim_time: true\n"
+                        "nodes: {localiser: {implementation: ground_truth, seed: 1}}\n")
+    with pytest.raises(ConfigError, match="unknown key 'nodes.localiser.seed'"):
+        registry.validate_node_config(load_stack(p), "localiser")
