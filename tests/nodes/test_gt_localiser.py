@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import queue
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -40,14 +41,26 @@ def test_publishes_the_ground_truth_as_the_pose_paced_by_stamp(
         messages.decode(s.payload.to_bytes(), keys.POSE.msgtype)))
     parts = client.declare_subscriber(keys.PARTICLES.key("t"), lambda s: got.put("particles"))
     try:
+        # Until the subscription is matched: probe stamps, before the real ones.
+        deadline = time.monotonic() + 30
+        while got.empty():
+            assert time.monotonic() < deadline, "the pose subscription never matched"
+            node._last_pose_t = None
+            node.on_ground_truth(truth(1.0, 0.0, 0.0, 0.0))
+            time.sleep(0.05)
+        node._last_pose_t = None
         for i in range(11):  # 1.0 s of stamps at 10 Hz: due at 0, 0.5, 1.0
             node.on_ground_truth(truth(100.0 + 0.1 * i, 1.0 + i, 2.0, 0.3))
         node.on_ground_truth(truth(50.0, 7.0, 8.0, -1.0))  # the sim restarted: at once
-        msgs = [got.get(timeout=10) for _ in range(4)]
+        msgs: list[Any] = []
+        while len(msgs) < 4:  # a late probe (stamp 1.0) may still come in
+            m = got.get(timeout=10)
+            if m == "particles" or messages.stamp_to_s(m.header.stamp) != 1.0:
+                msgs.append(m)
     finally:
         sub.undeclare()
         parts.undeclare()
-    assert got.empty() and "particles" not in msgs
+    assert "particles" not in msgs
     assert [round(messages.stamp_to_s(m.header.stamp), 3) for m in msgs] == [
         100.0, 100.5, 101.0, 50.0]
     assert [m.pose.pose.position.x for m in msgs] == pytest.approx([1.0, 6.0, 11.0, 7.0])

@@ -267,7 +267,7 @@ def test_config_names_plugins_and_refuses_what_the_robot_describes(tmp_path: Pat
     assert cfg.controller.lookahead_m == 0.5 and cfg.costmap.inscribed_margin_m == 0.1
     assert load({}).global_planner.plugin == "ompl" and load({}).controller.plugin == "dwa"
     with pytest.raises(ConfigError, match=r"stack.yaml.*global_planner.plugin must be one of"):
-        load({"global_planner": {"plugin": "astar"}})
+        load({"global_planner": {"plugin": "dijkstra"}})
     for key, section in [("laser_pose", None), ("max_speed_mps", "controller"),
                          ("footprint_length_m", "global_planner"),
                          ("inscribed_radius_m", "costmap")]:
