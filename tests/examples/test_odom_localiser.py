@@ -43,6 +43,7 @@ def _config(tmp: Path) -> tuple[Path, str, str]:
     mapio.save_map_yaml(world.rasterise(world.start_time_s, 0.05, origin, shape),
                         mapio.MapMeta(resolution_m=0.05, origin=(*origin, 0.0),
                                       free_thresh=0.196), seed)
+    nodes["planner"]["global_planner"]["time_budget_s"] = 10.0  # a loaded CI box
     nodes["map_server"].update(grid_path=str(tmp / "office.fremen"), seed_map_yaml=str(seed),
                                publish_period_s=2.0)
     argv = nodes["localiser"]["command"]

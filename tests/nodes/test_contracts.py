@@ -185,7 +185,9 @@ CASES = [
     Case("planner", "navigator_ompl", {"implementation": "navigator", **PLANNER_FAST},
          _exercise_planner),
     Case("planner", "navigator_astar",
-         {"implementation": "navigator", "global_planner": {"plugin": "astar"}},
+         {"implementation": "navigator",
+          # A budget for a loaded CI box: the search is pure Python.
+          "global_planner": {"plugin": "astar", "time_budget_s": 10.0}},
          _exercise_planner),
 ]
 

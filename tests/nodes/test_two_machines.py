@@ -70,7 +70,7 @@ def _configs(tmp: Path, a: str, b: str) -> tuple[Path, Path]:
                    "laser": {"port": laser_port, "range_max_m": 10.0, "stamp": "device"}},
         "localiser": {"initial_pose": list(DOCK), "initial_std": [0.1, 0.1, 0.05], "seed": 0,
                       "particles_period_s": -1.0},
-        "planner": {"global_planner": {"plugin": "astar"}},
+        "planner": {"global_planner": {"plugin": "astar", "time_budget_s": 10.0}},
     }}
     paths = tmp / "server_stack.yaml", tmp / "robot_stack.yaml"
     paths[0].write_text(yaml.safe_dump(server))
