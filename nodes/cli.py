@@ -2,7 +2,8 @@
 
 Subcommands: ``up`` (router + all nodes), ``node`` (one node), ``status`` (the live
 nodes), ``record`` (the recorder), ``replay`` (a recorded session), ``demo``, ``map``
-(import / predict / info), ``bench``, ``experiment`` (door / carmen) and ``import`` (carmen, rosbag).
+(import / predict / info), ``bench``, ``experiment`` (door / carmen / localisation /
+navigation / anomaly), ``report`` and ``import`` (carmen, rosbag).
 """
 
 from __future__ import annotations
@@ -28,6 +29,30 @@ def cmd_up(args: argparse.Namespace) -> int:
     launcher = Launcher(args.config, with_router=not args.no_router)
     setup_logging(launcher.stack.log_level)
     launcher.run()
+    return 0
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from nodes.runtime.launcher import run_router
+    from nodes.runtime.node import setup_logging
+
+    setup_logging(load_stack(args.config).log_level)
+    run_router(args.config)
+    return 0
+
+
+def cmd_secure_init(args: argparse.Namespace) -> int:
+    from nodes.runtime import security
+
+    out = Path(args.dir)
+    users = sorted(registry.NODES) + list(security.OUTSIDE_USERS)
+    security.write_users(out / "users.txt", users)
+    print(f"wrote {out / 'users.txt'}: a password for each of {', '.join(users)}")
+    if not args.no_tls:
+        hosts = tuple(args.host or ("localhost", "127.0.0.1"))
+        paths = security.make_certificates(out, hosts)
+        print(f"wrote the CA {paths['ca']} and the router's certificate "
+              f"{paths['router_certificate']} for {', '.join(hosts)}")
     return 0
 
 
@@ -132,6 +157,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                patrols_per_day=args.patrols_per_day, seed=args.seed,
                                real_time_factor=args.rtf, listen=args.listen,
                                inject_failure=faults))
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    from nodes.apps.soak import SoakConfig, run_soak
+
+    return run_soak(SoakConfig(out=Path(args.out), days=args.days,
+                               patrols_per_day=args.patrols_per_day, seed=args.seed,
+                               real_time_factor=args.rtf,
+                               sample_period_s=args.sample_period_s,
+                               warm_patrols=args.warm_patrols))
 
 
 def cmd_map_import(args: argparse.Namespace) -> int:
@@ -254,7 +289,30 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from nodes.experiments import carmen
 
         return carmen.main(args.log, args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "localisation":
+        from nodes.experiments import localisation
+
+        return localisation.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "navigation":
+        from nodes.experiments import navigation
+
+        return navigation.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "anomaly":
+        from nodes.experiments import anomaly
+
+        return anomaly.main(args.json, args.plot, quick=args.quick, seed=args.seed)
+    if args.what == "livecheck":
+        from nodes.experiments import livecheck
+
+        return livecheck.main(args.json, seed=args.seed)
     return 2
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from nodes.experiments import report
+
+    return report.main(args.out, quick=args.quick, seed=args.seed, data=args.data,
+                       log=args.log)
 
 
 def cmd_experiment_sim_localisation(args: argparse.Namespace) -> int:
@@ -299,6 +357,22 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("config")
     up.add_argument("--no-router", action="store_true", help="use an already running router")
     up.set_defaults(func=cmd_up)
+
+    rt = sub.add_parser("router", help="run only the stack's Zenoh router (its security "
+                        "included); start the nodes with 'up --no-router'")
+    rt.add_argument("config")
+    rt.set_defaults(func=cmd_router)
+
+    sec = sub.add_parser("secure", help="credentials for a secure stack").add_subparsers(
+        dest="secure_cmd", required=True)
+    si = sec.add_parser("init", help="a users file (a random password per node and outside "
+                        "user) and a CA and router certificate for TLS")
+    si.add_argument("dir")
+    si.add_argument("--host", action="append", default=None,
+                    help="a name or address the router's certificate is for (repeatable; "
+                    "default localhost and 127.0.0.1)")
+    si.add_argument("--no-tls", action="store_true", help="no certificates")
+    si.set_defaults(func=cmd_secure_init)
 
     node = sub.add_parser("node", help="run one node")
     node.add_argument("name")
@@ -366,6 +440,19 @@ def build_parser() -> argparse.ArgumentParser:
                       "N:dx_m,dy_m,dyaw_deg; default 0.5 m and 10 deg); repeatable")
     demo.set_defaults(func=cmd_demo)
 
+    soak = sub.add_parser("soak", help="the demo's stack for days of simulated time: memory "
+                          "per node, patrols, drops and stalls (a table and soak.json)")
+    soak.add_argument("--out", default="out/soak")
+    soak.add_argument("--days", type=int, default=30)
+    soak.add_argument("--patrols-per-day", type=int, default=4)
+    soak.add_argument("--seed", type=int, default=0)
+    soak.add_argument("--rtf", type=float, default=12.0)
+    soak.add_argument("--sample-period-s", type=float, default=5.0,
+                      help="wall seconds between two rounds of node stats")
+    soak.add_argument("--warm-patrols", type=int, default=3,
+                      help="compare memory from the end of this many patrols")
+    soak.set_defaults(func=cmd_soak)
+
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)
     imp = mp.add_parser("import", help="seed a grid from a ROS map_server PGM+YAML")
     imp.add_argument("map_yaml")
@@ -417,6 +504,23 @@ def build_parser() -> argparse.ArgumentParser:
     carmen.add_argument("log")
     _experiment_options(carmen, "the revisit split, 4 global starts, one bootstrap run (<= 60 s)")
     carmen.set_defaults(func=cmd_experiment)
+    loc = exps.add_parser("localisation", help="localisation error vs laser range on the "
+                          "static, averaged and predicted maps (Fig. 6)")
+    _experiment_options(loc, "one training day, two passes, three ranges (<= 60 s)")
+    loc.set_defaults(func=cmd_experiment)
+    nav = exps.add_parser("navigation", help="patrol speed and recoveries on the static and "
+                          "the predicted map (Table I)")
+    _experiment_options(nav, "one training day, two patrols per condition (<= 60 s)")
+    nav.set_defaults(func=cmd_experiment)
+    ano = exps.add_parser("anomaly", help="the gate over 100 patrols with a mapping failure "
+                          "and a lasting change, and the score's ROC (Fig. 7)")
+    _experiment_options(ano, "8 patrols, failure at 3, change at 5 (<= 60 s)")
+    ano.set_defaults(func=cmd_experiment)
+    live = exps.add_parser("livecheck", help="the in-process stack of the experiments "
+                           "against the live one (fremen-nav demo, one day, one patrol)")
+    live.add_argument("--json", default=None)
+    live.add_argument("--seed", type=int, default=0)
+    live.set_defaults(func=cmd_experiment)
     simloc = exps.add_parser("sim-localisation", help="localiser and patrol-mapper accuracy "
                              "in the simulated office (tracking, global, kidnapping, patrol map)")
     simloc.add_argument("--trials", type=int, default=10)
@@ -424,6 +528,17 @@ def build_parser() -> argparse.ArgumentParser:
     simloc.add_argument("--json", default=None)
     simloc.add_argument("--quick", action="store_true", help="short patrol, 3 trials (smoke test)")
     simloc.set_defaults(func=cmd_experiment_sim_localisation)
+
+    rep = sub.add_parser("report", help="run every experiment and write out/report.md "
+                         "with the tables beside the paper's, the plots, seeds and commands")
+    rep.add_argument("--out", default="out", help="directory for report.md, JSON and PNGs")
+    rep.add_argument("--quick", action="store_true", help="every experiment's --quick")
+    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--data", default=None,
+                     help="the door benchmark's data directory (default: the shared greg_door)")
+    rep.add_argument("--log", default=None, help="a CARMEN log for the carmen experiment "
+                     "(default: the first *.clf / *.log under /work/shared/data)")
+    rep.set_defaults(func=cmd_report)
 
     imp_top = sub.add_parser("import", help="convert datasets for replay and the cores")
     imps = imp_top.add_subparsers(dest="import_what", required=True)
@@ -462,7 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"fremen-nav: config error: {exc}", file=sys.stderr)
         return 2
-    except (ValueError, OSError, StorageError) as exc:
+    except (ValueError, OSError, StorageError, RuntimeError) as exc:
         logging.getLogger("fremen_nav").debug("failed", exc_info=True)
         print(f"fremen-nav: {exc}", file=sys.stderr)
         return 1

@@ -145,9 +145,9 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
             "world_path": str(default_world_path()), "start_time": cfg.start,
             "real_time_factor": cfg.real_time_factor, "seed": cfg.seed,
             "can_port": can_port, "laser_port": laser_port,
-            # Docked and idle for 20 s (the patrol map has gone to the map server): jump
-            # to the next patrol time.
-            "warp_when_docked_s": 86400.0, "warp_idle_s": 20.0,
+            # Docked and idle for 20 s, and 3 s of wall time (the patrol map has gone to
+            # the map server), with no patrol under way: jump to the next patrol time.
+            "warp_when_docked_s": 86400.0, "warp_idle_s": 20.0, "warp_idle_wall_s": 3.0,
             "warp_hours": list(cfg.hours),
         },
         "driver": {
@@ -362,7 +362,7 @@ def gate_calibration(cfg: DemoConfig, obs: StackObserver, world: Any, seed_yaml:
                      start_s: float) -> list[Figure]:
     """The gate's ROC on this run's own patrol maps (:mod:`nodes.experiments.gate`),
     leaving out the patrols whose maps were knocked on purpose; the maps are kept in
-    ``patrol_maps.npz`` for ``fremen-nav experiment gate``."""
+    ``patrol_maps.npz`` for a calibration of one's own."""
     injected = {pid for pid, _ in cfg.inject_failure}
     _, reports, _ = obs.snapshot()
     ends = {round(messages.stamp_to_s(r.end), 3): int(r.patrol_id) for r in reports}
