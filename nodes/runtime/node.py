@@ -15,6 +15,7 @@ import math
 import os
 import queue
 import signal
+import socket
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -23,7 +24,7 @@ from typing import Any
 import zenoh
 
 from fremen.localisation.events import Outputs
-from nodes.runtime import keys, messages, rosout, security
+from nodes.runtime import keys, messages, registry, rosout, security
 from nodes.runtime.config import SecurityConfig, StackConfig, ZenohConfig
 from nodes.runtime.inputs import Mailbox
 from nodes.runtime.robot import RobotDescription, load_robot
@@ -63,14 +64,16 @@ def zenoh_config(
 
 
 def open_router(endpoints: tuple[str, ...], secure: SecurityConfig | None = None,
-                ns: str = "robot") -> zenoh.Session:
-    """A router: a Zenoh session in router mode listening on ``endpoints``; with
-    ``secure``, admitting only the users of its users file, under the stack's access
-    rules for namespace ``ns``."""
+                ns: str = "robot", connect: tuple[str, ...] = ()) -> zenoh.Session:
+    """A router: a Zenoh session in router mode listening on ``endpoints`` and connected
+    to the routers at ``connect`` (retried in the background while they are down, so
+    that the machines of a deployment may boot in any order; no multicast scouting:
+    routers find each other only by these endpoints); with ``secure``, admitting only
+    the users of its users file, under the stack's access rules for namespace ``ns``."""
     cfg = zenoh.Config()
     cfg.insert_json5("mode", '"router"')
     cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints)))
-    cfg.insert_json5("connect/endpoints", "[]")
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     if secure is not None:
         for path, value in security.router_settings(secure, ns):
@@ -185,10 +188,15 @@ class Node:
         self._sim_time: float | None = None
         self._tick = threading.Condition()
         #: This node's log records on ``{ns}/rosout`` (the recorder keeps them).
+        #: What this node declared, key → type, for ``{ns}/@node/{name}/info``.
+        self.reads: dict[str, str] = {}
+        self.writes: dict[str, str] = {}
+        self.serves: dict[str, tuple[str | None, str]] = {}
         self.rosout = rosout.install(self.log, self.publisher(keys.ROSOUT).put, self.now, name)
         if stack.use_sim_time:
             self.subscribe(keys.CLOCK, self._on_clock)
         self._token: Any = None
+        self._started_s = time.time()
 
     # ------------------------------------------------------------------ time
     def _on_clock(self, msg: Any) -> None:
@@ -234,6 +242,7 @@ class Node:
     def publisher(self, topic: keys.Topic, *, latched: bool = False) -> TypedPublisher:
         pub = TypedPublisher(self, topic, latched)
         self._declared.append(pub)
+        self.writes[pub.key] = topic.msgtype
         return pub
 
     def subscribe(
@@ -283,6 +292,7 @@ class Node:
                 self.drops.handling.key = None
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self.reads[key] = topic.msgtype
         self.subscribed.append(key)
         if latched:
             def fetch() -> None:
@@ -345,6 +355,7 @@ class Node:
                     query.drop()
 
         self._declared.append(self.session.declare_queryable(key, on_query))
+        self.serves[key] = (service.request_type, service.reply_type)
         self.spawn(work, name=f"serve-{service.suffix}")
 
     def _answer(self, service: keys.Service, key: str, handler: Callable[..., Any], query: Any) -> None:
@@ -525,10 +536,34 @@ class Node:
         """
         if self._token is None:
             self._declared.append(self.session.declare_queryable(
+                keys.node_info_key(self.ns, self.name), self._answer_info))
+            self._declared.append(self.session.declare_queryable(
                 keys.stats_key(self.ns, self.name), self._answer_stats))
             key = keys.liveliness_key(self.ns, self.name)
             self._token = self.session.liveliness().declare_token(key)
             self.log.info("running as %s", key)
+
+    def info(self) -> dict[str, Any]:
+        """What ``{ns}/@node/{name}/info`` answers: the node's implementation, process,
+        declared keys with their types, dropped inputs and its last warning or error."""
+        return {
+            "name": self.name, "implementation": registry.implementation_of(type(self).__module__),
+            "pid": os.getpid(),
+            "host": socket.gethostname(), "started_unix_s": self._started_s,
+            "clock_s": self.now(), "publishes": dict(self.writes),
+            "subscribes": dict(self.reads),
+            "serves": {k: list(v) for k, v in self.serves.items()},
+            "drops": dict(self.drops.counts), "last_warning": self.rosout.last_warning,
+        }
+
+    def _answer_info(self, query: zenoh.Query) -> None:
+        try:
+            payload = json.dumps(self.info()).encode()
+        except Exception as exc:  # an introspection reply is never worth a crash
+            query.reply_err(f"info failed: {exc!r}".encode())
+            return
+        query.reply(keys.node_info_key(self.ns, self.name), payload,
+                    encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def stats(self) -> dict[str, Any]:
         """This node's counters: drops by reason and by (reason, key), the keys it
