@@ -74,7 +74,8 @@ class DwaConfig:
             leaves a 0.7 m robot 15 cm a side), rollouts no faster than the creep speed
             that stay more than radius + creep clearance from every hit point, and get
             no more than a grid cell closer, are admissible: the robot creeps along the
-            edge of a doorway rather than freezing in it, but not at a wall.
+            edge of a doorway rather than freezing in it, but not at a wall. Nearer than
+            that already, rollouts that get no closer and stay outside the radius are.
         lookahead_m, min_lookahead_m: the carrot's distance along the plan; the shorter
             one when an obstacle is nearer than ``slow_clearance_m`` (a doorway), where a
             far carrot pulls the robot across the corner it is turning round.
@@ -350,9 +351,14 @@ class DwaController:
         here = float(dist_grid[self._n // 2, self._n // 2])
         if here < limit:
             away = (clear.min(axis=1) >= here) & (clear[:, -1] > here + res)
-            # Creeping along an edge, not towards it: a cell of slack for the grid.
-            creep = (np.abs(v) <= cfg.creep_speed_mps) & (
-                clear.min(axis=1) >= max(lim.radius_m + cfg.creep_clearance_m, here - res))
+            # Creeping along an edge, not towards it: a cell of slack for the grid. Once
+            # nearer than the creep clearance (a shut door met late, at a real-time
+            # factor's reaction distance) it may still creep, getting no closer and
+            # never into contact: otherwise only turning on the spot is left, and a
+            # robot that faces along the edge to leave turns there for ever.
+            floor = lim.radius_m + cfg.creep_clearance_m
+            floor = max(floor, here - res) if here >= floor else max(lim.radius_m, here - 1e-6)
+            creep = (np.abs(v) <= cfg.creep_speed_mps) & (clear.min(axis=1) >= floor)
             admissible |= (v == 0.0) | away | creep
         # Already inside the robot's radius: only turning on the spot or braking is safe.
         if nearest < lim.radius_m:

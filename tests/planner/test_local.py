@@ -140,6 +140,29 @@ def test_inside_the_safety_margin_it_can_still_turn_towards_the_plan() -> None:
     assert out.w_radps < 0.0  # turning right, away from the wall, towards the plan
 
 
+def test_nearer_than_the_creep_clearance_it_creeps_along_the_edge_getting_no_closer() -> None:
+    # A shut door met late leaves the robot 3.5 cm from contact, facing along it with the
+    # plan ahead: it must not only turn on the spot for ever.
+    ctrl = DwaController(DwaConfig())
+    wall_y = 0.385
+    pose = [0.0, 0.0, 0.0]
+    v = w = 0.0
+    for _ in range(40):
+        a = pose[2] + ANGLES
+        s = np.sin(a)
+        with np.errstate(divide="ignore"):
+            r = (wall_y - pose[1]) / s
+        scan = Scan(np.where((s > 1e-3) & (r > 0), r, np.inf), ANGLES, range_max_m=29.0)
+        out = ctrl.compute((pose[0], pose[1], pose[2]), (v, w), PLAN, scan)
+        v, w = out.v_mps, out.w_radps
+        dt = ctrl.config.control_period_s
+        pose[0] += v * math.cos(pose[2]) * dt
+        pose[1] += v * math.sin(pose[2]) * dt
+        pose[2] += w * dt
+        assert wall_y - pose[1] > ctrl.robot.radius_m  # never into contact
+    assert pose[0] > 0.1  # it moved along the edge
+
+
 def test_blocked_facing_away_from_the_path_turns_towards_it_on_the_spot() -> None:
     ctrl = DwaController()
     # Hemmed in just outside radius + margin: no way forward it could brake from.
