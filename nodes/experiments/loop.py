@@ -56,7 +56,7 @@ from drivers.sim.world import SimConfig, World
 from fremen.gate import GateConfig, IntegrationResult, MapGate
 from fremen.grid import DEFAULT_PERIODS_S, FremenGrid
 from fremen.localisation.common import LaserScan, MapGeometry
-from fremen.localisation.localiser import Localiser, LocaliserConfig
+from fremen.localisation.localiser import Localiser, LocaliserConfig, default_mcl
 from fremen.localisation.stamped import OdomSample
 from fremen.mapping.patrol import PatrolMap, PatrolMapper, PatrolMapperConfig
 from nodes.runtime.robot import RobotDescription
@@ -139,11 +139,14 @@ def demo_settings(robot: RobotDescription, hours: tuple[float, ...] = (10.0, 15.
     with the global planner's restarts counted rather than timed (module docstring)."""
     planner = PlannerConfig(ompl_seed=seed + 1,
                             global_planner=OmplPlannerConfig(refine_time_s=0.0))
+    mcl = default_mcl()
+    if robot.odometry is not None:  # as the localiser node takes the base's own
+        mcl = replace(mcl, motion=robot.odometry)
     return StackSettings(
         waypoints=waypoints,
         hours=tuple(sorted(hours)),
         localiser=LocaliserConfig(initial_pose=robot.dock.pose,
-                                  initial_std=(0.05, 0.05, 0.03)),
+                                  initial_std=(0.05, 0.05, 0.03), mcl=mcl),
         mapper=PatrolMapperConfig(mode="patrol", max_usable_range_m=5.0),
         planner=planner,
     )
