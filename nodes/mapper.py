@@ -54,15 +54,16 @@ class MapperNode(Node):
         self.last_patrol_map: Any = None
         self.patrol_maps = 0
         self.patrol_map_pub = self.publisher(keys.PATROL_MAP)
+        # Stillness is judged on the odometry's stamps, so the check runs on new odometry
+        # and when a patrol ends, not on the clock: a replay's clock stops with its last
+        # message, and its last odometry may come before the patrol's end.
+        self._odom_seen = threading.Event()
         self.subscribe(keys.ODOM, self.on_odom)
         self.subscribe(keys.PATROL_STATE, self.on_patrol_state, latched=False)
         if cfg.mode == "patrol":
             self.subscribe(keys.POSE, self.on_pose)
             self.subscribe(keys.MAP, self.on_map, latched=True)
         self.inbox(keys.SCAN, self.on_scan, name="insert")
-        # Stillness is judged on the odometry's stamps, so the check runs on new odometry,
-        # not on the clock: a replay's clock stops with its last message.
-        self._odom_seen = threading.Event()
         self.spawn(self._finish_loop, "finish")
         self._call(self.core.on_start, self.now())
 
@@ -103,6 +104,7 @@ class MapperNode(Node):
         if not (math.isfinite(t) and t > 0):
             t = self.now()
         self._call(self.core.on_patrol_state, int(msg.patrol_id), bool(msg.mapping), t)
+        self._odom_seen.set()  # the robot may have stood still long enough already
 
     def on_scan(self, msg: Any) -> None:
         if not self.core.mapping:
