@@ -1,8 +1,8 @@
 """The §V experiments (localisation, navigation, anomaly) and the report.
 
-Each experiment's ``--quick`` run is asserted against its target figures. Targets the
-simulated office does not reach are marked ``xfail`` (not strict: a run that meets one
-passes), so the suite records the shortfall instead of hiding it.
+Each experiment's ``--quick`` run (deterministic for its seed) is asserted against its
+target figures; the anomaly experiment's ROC over 0.3-1 m shifts, which it misses, is
+reported by it and in the README, not asserted here.
 """
 
 from __future__ import annotations
@@ -122,8 +122,6 @@ def test_localisation_quick_tracks_on_every_map(
             assert 0.0 < res.mean(m, i) < 1.0, (m, res.ranges_m[i])
 
 
-@pytest.mark.xfail(reason="in the simulated office the predicted map does not beat the "
-                   "night-built static map by 30 % at 4 m", strict=False)
 def test_localisation_quick_meets_the_4m_target(
         localisation_quick: localisation.LocalisationResult) -> None:
     f = _by_name(localisation.figures(localisation_quick))["4 m laser: predicted / static error"]
@@ -138,8 +136,6 @@ def test_navigation_quick_runs_every_condition(
         assert all(0.05 < v < 1.0 for v in res.speeds_mps[c])
 
 
-@pytest.mark.xfail(reason="the weekday changes of the simulated office cost no speed on the "
-                   "static map, so there is nothing to win back", strict=False)
 def test_navigation_quick_meets_its_targets(
         navigation_quick: navigation.NavigationResult) -> None:
     figs = _by_name(navigation.figures(navigation_quick))
