@@ -14,7 +14,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -66,6 +66,22 @@ def report(title: str, kind: str, figures: Sequence[Figure], json_path: str | No
         write_json(json_path, kind, figures, meta)
         print(f"wrote {json_path}")
     return 0
+
+
+def report_experiment(name: str, title: str, figures: Sequence[Figure], table_md: str,
+                      json_path: str | None, plot: Callable[[str], object],
+                      plot_path: str | None, seed: int, quick: bool,
+                      extra: dict[str, Any] | None = None) -> int:
+    """The end of a §V experiment command: its own table, the plot if asked, then the
+    figures (and the JSON, with the seed, the mode and the command that reruns it)."""
+    print(table_md)
+    if plot_path:
+        plot(plot_path)
+        print(f"wrote {plot_path}")
+    meta = {"seed": seed, "quick": quick, **(extra or {}),
+            "command": f"fremen-nav experiment {name}" + (" --quick" if quick else "")
+            + f" --seed {seed}", "table_md": table_md}
+    return report(title, f"experiment-{name}", figures, json_path, meta)
 
 
 class Progress:

@@ -49,7 +49,7 @@ from nodes.experiments.gate import FAULTS, PatrolMapRecord, gate_roc, roc_figure
 from nodes.experiments.loop import InProcessStack, PatrolRun, demo_settings
 from nodes.experiments.office import ROUTINE
 from nodes.experiments.parallel import fork_map
-from nodes.harness import Figure, Panel, Progress, Series, report, write_plot
+from nodes.harness import Figure, Panel, Progress, Series, report_experiment, write_plot
 
 __all__ = ["BRANCHES", "AnomalyResult", "figures", "main", "run"]
 
@@ -336,14 +336,9 @@ def plot(res: AnomalyResult, path: str) -> None:
 def main(json_path: str | None, plot_path: str | None, quick: bool = False,
          seed: int = 0) -> int:
     res = run(seed, quick)
-    print(table(res))
-    if plot_path:
-        plot(res, plot_path)
-        print(f"wrote {plot_path}")
     per_run = {name: [r.__dict__ for r in res.shared + res.branches[name].rows]
                for name in BRANCHES}
-    meta = {"seed": seed, "quick": quick, "runs": per_run,
-            "command": "fremen-nav experiment anomaly" + (" --quick" if quick else "")
-            + f" --seed {seed}", "table_md": table(res)}
-    return report("the anomaly gate over consecutive patrols (§III-C, Fig. 7)",
-                  "experiment-anomaly", figures(res), json_path, meta)
+    return report_experiment(
+        "anomaly", "the anomaly gate over consecutive patrols (§III-C, Fig. 7)",
+        figures(res), table(res), json_path, lambda p: plot(res, p), plot_path, seed, quick,
+        {"runs": per_run})

@@ -50,7 +50,7 @@ from nodes.experiments import office as office_mod
 from nodes.experiments.loop import InProcessStack, StackSettings, demo_settings, occupancy_cells
 from nodes.experiments.office import Office
 from nodes.experiments.parallel import fork_map
-from nodes.harness import Figure, Panel, Progress, Series, report, write_plot
+from nodes.harness import Figure, Panel, Progress, Series, report_experiment, write_plot
 
 __all__ = ["FULL_RANGES_M", "LocalisationResult", "main", "run"]
 
@@ -257,14 +257,9 @@ def plot(res: LocalisationResult, path: str) -> None:
 def main(json_path: str | None, plot_path: str | None, quick: bool = False,
          seed: int = 0) -> int:
     res = run(seed, quick)
-    print(table(res))
-    if plot_path:
-        plot(res, plot_path)
-        print(f"wrote {plot_path}")
-    meta = {"seed": seed, "quick": quick, "pass_times_s": res.pass_times_s,
-            "command": "fremen-nav experiment localisation" + (" --quick" if quick else "")
-            + f" --seed {seed}", "table_md": table(res)}
-    rc = report("localisation on static / averaged / predicted maps (§V-B, Fig. 6)",
-                "experiment-localisation", figures(res), json_path, meta)
+    rc = report_experiment(
+        "localisation", "localisation on static / averaged / predicted maps (§V-B, Fig. 6)",
+        figures(res), table(res), json_path, lambda p: plot(res, p), plot_path, seed, quick,
+        {"pass_times_s": res.pass_times_s})
     sys.stdout.flush()
     return rc

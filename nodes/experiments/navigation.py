@@ -35,7 +35,7 @@ import numpy as np
 from nodes.experiments import office as office_mod
 from nodes.experiments.loop import demo_settings
 from nodes.experiments.parallel import fork_map
-from nodes.harness import Figure, Panel, Progress, report, write_plot
+from nodes.harness import Figure, Panel, Progress, report_experiment, write_plot
 
 __all__ = ["CONDITIONS", "NavigationResult", "figures", "main", "run"]
 
@@ -145,12 +145,7 @@ def plot(res: NavigationResult, path: str) -> None:
 def main(json_path: str | None, plot_path: str | None, quick: bool = False,
          seed: int = 0) -> int:
     res = run(seed, quick)
-    print(table(res))
-    if plot_path:
-        plot(res, plot_path)
-        print(f"wrote {plot_path}")
-    meta = {"seed": seed, "quick": quick, "times_s": res.times_s,
-            "command": "fremen-nav experiment navigation" + (" --quick" if quick else "")
-            + f" --seed {seed}", "table_md": table(res)}
-    return report("navigation on the static and the predicted map (§V-C, Table I)",
-                  "experiment-navigation", figures(res), json_path, meta)
+    return report_experiment(
+        "navigation", "navigation on the static and the predicted map (§V-C, Table I)",
+        figures(res), table(res), json_path, lambda p: plot(res, p), plot_path, seed, quick,
+        {"times_s": res.times_s})
