@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from nodes.runtime.lifeline import child_env, stop_child
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -99,20 +101,14 @@ def launched(config: Path, *, unprivileged_files: bool = False,
     With ``unprivileged_files`` the process honours file permission bits even when the
     tests run as root (as in a container), so that a read-only directory is read-only.
     """
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)], cwd=REPO,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            env=child_env(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
                             preexec_fn=_drop_file_override if unprivileged_files else None)
     try:
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_child(proc, signal.SIGINT, timeout_s=20)
         if proc.stdout is not None:
             proc.stdout.close()
 
@@ -121,17 +117,11 @@ def launched(config: Path, *, unprivileged_files: bool = False,
 def launched_logged(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
     """``fremen-nav up CONFIG`` with its output and its nodes' in the file ``log`` (a pipe
     nobody reads would stall a chatty stack); stopped with SIGINT like Ctrl-C."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     with log.open("wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "nodes.cli", "up", str(config)],
-                                cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT)
+                                cwd=REPO, env=child_env(PYTHONUNBUFFERED="1"), stdout=out,
+                                stderr=subprocess.STDOUT)
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_child(proc, signal.SIGINT, timeout_s=30)

@@ -52,7 +52,7 @@ from nodes.experiments.gate import PatrolMapRecord, gate_roc, roc_figures
 from nodes.harness import Figure, format_table
 from nodes.runtime import keys, messages, registry
 from nodes.runtime.config import ZenohConfig
-from nodes.runtime.lifeline import child_env
+from nodes.runtime.lifeline import child_env, stop_child
 from nodes.runtime.node import ServiceError, call, free_tcp_port, wait_for_nodes, zenoh_config
 from nodes.runtime.robot import load_robot
 from nodes.runtime.timebase import iso, parse_time
@@ -186,13 +186,7 @@ def running_stack(config: Path, log: Path) -> Iterator[subprocess.Popen[bytes]]:
         try:
             yield proc
         finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_child(proc, signal.SIGINT, timeout_s=30)
 
 
 class Progress:

@@ -24,7 +24,7 @@ import zenoh
 
 from nodes.runtime import registry
 from nodes.runtime.config import StackConfig, load_stack
-from nodes.runtime.lifeline import child_env
+from nodes.runtime.lifeline import child_env, stop_child
 from nodes.runtime.node import open_router
 from nodes.runtime.robot import load_robot
 
@@ -205,9 +205,4 @@ def stack_process(
         finally:
             session.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_child(proc, signal.SIGTERM, timeout_s=15)

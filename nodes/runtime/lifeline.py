@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import subprocess
 import sys
 from collections.abc import Mapping
 
@@ -48,3 +49,17 @@ def die_with_parent() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
     if os.getppid() != parent:
         raise SystemExit(f"fremen-nav: parent process {parent} is gone; not starting")
+
+
+def stop_child(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT,
+               timeout_s: float = 30.0) -> None:
+    """Stop a child cleanly: ``sig`` (SIGINT, as Ctrl-C), then SIGKILL if it lingers
+    past ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
