@@ -1,7 +1,8 @@
 # The simulated robot on patrol: sim + driver, the FreMEn map server, the localiser, the
 # patrol mapper, the planner and the patrol executive.
-# First write the office as a seed map (once):
+# First write the office as a seed map, and its floor plan as the mapper's anchor (once):
 #   fremen-nav map from-sim --out out/office.yaml
+#   fremen-nav map from-sim --floor-plan --out out/floor_plan.yaml
 # Run: fremen-nav up configs/sim_patrol.yaml
 namespace: robot
 utc_offset_s: 0         # the world's time zone, as in office.yaml: what a naive ISO time means
@@ -36,6 +37,7 @@ nodes:
   mapper:
     mode: patrol
     max_usable_range_m: 5.0             # far grazing beams smear walls and cross them
+    anchor_map_yaml: out/floor_plan.yaml  # the walls that never move pin each patrol map
 
   planner:                              # footprint, limits and laser mount: the robot's
     costmap:

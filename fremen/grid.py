@@ -551,7 +551,7 @@ class FremenGrid:
             model: "fremen" (eq. 3, optionally blended with eq. 2), "averaged" (μ alone)
                 or "static" (the first integrated map).
             persistence: blend in the last observed state with weight
-                w = exp(−λ (t − t_l)) (eq. 2, λ the rate of eq. 1); default the grid's.
+                w = exp(−λ |t − t_l|) (eq. 2, λ the rate of eq. 1); default the grid's.
 
         Returns:
             float64 array of shape (height, width), values in [0, 1], NaN for cells
@@ -627,8 +627,12 @@ class FremenGrid:
             lam = np.zeros_like(n)
             more = n > 1
             lam[more] = self._lam_sum[:r][more] / (n[more] - 1.0)
-            dt = np.maximum(t - self._times[self._last[cells]], 0.0)
-            # eq. (2): trust the last observation the more, the rarer the cell changes.
+            # eq. (2): trust the last observation the more, the rarer the cell changes,
+            # and the nearer in time to it; eq. (2) looks forward from it, and a query
+            # for an earlier time (an evaluation at held-out times already past) is as
+            # far from that observation as the same span after it would be. Clamping
+            # to 0 instead would answer every past time with the last state alone.
+            dt = np.abs(t - self._times[self._last[cells]])
             w_last = np.exp(-lam * dt)
             s_last = (self._state[cells] & _VALUE) / 100.0
             p = w_last * s_last + (1.0 - w_last) * p
@@ -680,7 +684,7 @@ class FremenGrid:
                 n = self._n[rows]
                 lam = np.where(n > 1, self._lam_sum[rows] / np.maximum(n - 1.0, 1.0), 0.0)
                 c = self._cells[rows]
-                dt = np.maximum(t[None, :] - self._times[self._last[c]][:, None], 0.0)
+                dt = np.abs(t[None, :] - self._times[self._last[c]][:, None])  # see _predict_rows
                 w_last = np.exp(-lam[:, None] * dt)
                 p = w_last * ((self._state[c] & _VALUE) / 100.0)[:, None] + (1.0 - w_last) * p
             out[sel] = p

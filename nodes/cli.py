@@ -221,13 +221,16 @@ def cmd_map_from_sim(args: argparse.Namespace) -> int:
     world = load_world(args.world)
     t = parse_time(args.at, world.utc_offset_s) if args.at else world.start_time_s
     origin, shape = world.grid_geometry(args.resolution, margin_m=args.margin)
-    cells = world.rasterise(t, args.resolution, origin, shape)
+    if args.floor_plan:
+        cells = world.floor_plan(args.resolution, origin, shape)
+    else:
+        cells = world.rasterise(t, args.resolution, origin, shape)
     # free_thresh 0.196 keeps the outside of the building (unknown) unknown on reload.
     meta = mapio.MapMeta(resolution_m=args.resolution, origin=(origin[0], origin[1], 0.0),
                          free_thresh=0.196)
     mapio.save_map_yaml(cells, meta, args.out)
-    print(f"wrote the simulated world's ground truth at {t:.0f} ({shape[1]}x{shape[0]} cells) "
-          f"to {args.out}")
+    what = "floor plan" if args.floor_plan else f"ground truth at {t:.0f}"
+    print(f"wrote the simulated world's {what} ({shape[1]}x{shape[0]} cells) to {args.out}")
     return 0
 
 
@@ -479,6 +482,9 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--world", default=None, help="world file; default configs/office.yaml")
     fs.add_argument("--resolution", type=float, default=0.05)
     fs.add_argument("--margin", type=float, default=1.0, help="metres around the building")
+    fs.add_argument("--floor-plan", action="store_true",
+                    help="write the building's plan instead: walls and fixed furniture, "
+                    "every door leaf and cupboard front unknown (the mapper's anchor)")
     fs.set_defaults(func=cmd_map_from_sim)
     info = mp.add_parser("info", help="summarise a grid file")
     info.add_argument("grid")

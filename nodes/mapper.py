@@ -5,6 +5,11 @@ Subscribes ``{ns}/scan``, ``{ns}/odom``, ``{ns}/patrol/state`` and, in patrol mo
 :class:`fremen.mapping.patrol.PatrolMapper`; this shell decodes, calls it and sends what
 it returns. Scans project through the robot description's laser mount.
 
+With ``anchor_map_yaml`` (a map_server map of the structure that never changes: occupied
+cells are fixed walls and furniture; doors, cupboard fronts and whatever moves are free or
+unknown), every scan is inserted at its match against those walls (see
+:mod:`fremen.mapping.patrol`).
+
 A finished patrol map (stamped with the patrol's end) goes to ``{ns}/map/integrate``
 first and is then published on ``{ns}/patrol_map``: the map server dedups the published
 copy by its stamp, so the map is integrated once.
@@ -17,6 +22,8 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+from fremen import mapio
+from fremen.localisation.common import MapGeometry
 from fremen.mapping.patrol import PatrolMap, PatrolMapper, PatrolMapperConfig
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig
@@ -36,12 +43,16 @@ class MapperNodeConfig(PatrolMapperConfig):
         odom_wait_s: wait this long for odometry stamped at or after a scan.
         integrate: send the finished map to ``{ns}/map/integrate``.
         integrate_timeout_s: how long to wait for the map server's reply.
+        anchor_map_yaml: patrol mode: the fixed structure to anchor the patrol maps to
+            (the building's plan; the demo's is its seed, ``floor_plan.yaml``). None:
+            the maps are built at the localiser's poses as they come.
     """
 
     pose_wait_s: float = 0.2
     odom_wait_s: float = 0.1
     integrate: bool = True
     integrate_timeout_s: float = 30.0
+    anchor_map_yaml: str | None = None
 
 
 class MapperNode(Node):
@@ -63,9 +74,21 @@ class MapperNode(Node):
         if cfg.mode == "patrol":
             self.subscribe(keys.POSE, self.on_pose)
             self.subscribe(keys.MAP, self.on_map, latched=True)
+        if cfg.mode == "patrol" and cfg.anchor_map_yaml is not None:
+            self._anchor(cfg.anchor_map_yaml)
         self.inbox(keys.SCAN, self.on_scan, name="insert")
         self.spawn(self._finish_loop, "finish")
         self._call(self.core.on_start, self.now())
+
+    def _anchor(self, path: str) -> None:
+        """Load the fixed structure; a missing or unreadable file stops the start-up
+        with an error naming it (the maps would otherwise drift unseen)."""
+        try:
+            cells, meta = mapio.load_map_yaml(path)
+        except (OSError, mapio.MapFormatError) as exc:
+            raise ValueError(f"mapper: anchor_map_yaml {path}: {exc}") from None
+        geo = MapGeometry(cells.shape, meta.resolution_m, meta.origin)
+        self._call(self.core.set_anchor, cells >= round(100 * meta.occupied_thresh), geo)
 
     def _call(self, event: Any, *args: Any) -> Any:
         with self._lock:
@@ -149,8 +172,9 @@ class MapperNode(Node):
         self.patrol_map_pub.put(msg)
         self.last_patrol_map = msg
         self.patrol_maps += 1
-        self.log.info("patrol %d: published the patrol map (%d scans, %d cells observed)",
-                      pm.patrol_id, pm.scans_inserted, pm.cells_observed)
+        self.log.info("patrol %d: published the patrol map (%d scans, %d of them anchored; "
+                      "%d cells observed)", pm.patrol_id, pm.scans_inserted, pm.scans_anchored,
+                      pm.cells_observed)
 
 
 def run(stack: StackConfig, name: str = "mapper") -> None:

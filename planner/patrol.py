@@ -54,6 +54,7 @@ class PatrolSchedule:
     within ``[start_hour, end_hour)``. With ``times_h``, at each of those hours of the day
     (e.g. ``[6.5, 10, 15, 19]``): a start is due from that hour until ``grace_s`` after it,
     once (a robot busy or charging at 10:00 still patrols at 10:20, not at 10:50).
+    With ``until_s`` (Unix s), no patrol starts at or after it: a run of a given length.
     """
 
     period_s: float = 600.0
@@ -62,8 +63,11 @@ class PatrolSchedule:
     weekdays: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
     times_h: tuple[float, ...] = ()
     grace_s: float = 1800.0
+    until_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.until_s is not None and not math.isfinite(self.until_s):
+            raise ValueError("until_s must be finite (or None)")
         if self.period_s <= 0:
             raise ValueError("period_s must be positive")
         if not 0.0 <= self.start_hour < self.end_hour <= 24.0:
@@ -98,7 +102,7 @@ class PatrolSchedule:
         return weekday in self.weekdays and self.start_hour <= hour < self.end_hour
 
     def is_due(self, now_s: float, last_start_s: float | None, utc_offset_s: float = 0.0) -> bool:
-        if not math.isfinite(now_s):
+        if not math.isfinite(now_s) or (self.until_s is not None and now_s >= self.until_s):
             return False
         if self.times_h:
             slot = self.slot(now_s, utc_offset_s)

@@ -9,15 +9,19 @@
 from fremen.mapping.occupancy import OccupancyMapper, OccupancyMapperConfig, trace_scan
 from fremen.mapping.patrol import PatrolMap, PatrolMapper, PatrolMapperConfig
 from fremen.mapping.scanmatch import (
+    AnchorField,
     BootstrapConfig,
     BootstrapMapper,
     MatchResult,
     ScanMatchConfig,
     align_to_map,
+    anchor_field,
     match_scan,
+    match_scan_to_field,
 )
 
 __all__ = [
+    "AnchorField",
     "BootstrapConfig",
     "BootstrapMapper",
     "MatchResult",
@@ -28,6 +32,8 @@ __all__ = [
     "PatrolMapperConfig",
     "ScanMatchConfig",
     "align_to_map",
+    "anchor_field",
     "match_scan",
+    "match_scan_to_field",
     "trace_scan",
 ]

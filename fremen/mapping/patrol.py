@@ -12,6 +12,21 @@ pose stamped nearest t, as TF would compose it in ROS. An optional local scan-to
 alignment (``align``) corrects small residual noise. The map's geometry is the FreMEn
 grid's (:meth:`PatrolMapper.on_map_geometry`), so every patrol-map cell is one grid cell.
 
+Anchoring. Given the structure that never changes (:meth:`PatrolMapper.set_anchor`: the
+walls and fixed furniture of the building's plan, with every door leaf and cupboard front
+left out), each scan is first matched against it in a small window around the localiser's
+pose and inserted at the match. The localiser localises on the prediction, whose doors and
+cupboards may be in the wrong state for this patrol: where the laser finds shut what the
+prediction has open, the filter is pulled off by centimetres, across the corridor as well
+as along it. A map built at those poses has its walls off by as much, the gate cannot see
+so small a shift, and once integrated it shifts the model, the next predictions and the
+next patrol's poses with it (§III-C's loop, run without an anchor, drifts over a week).
+The fixed walls pin the map down across a corridor and in heading, and along it wherever
+a door frame, a cupboard side or a corridor's end is in view; along a featureless stretch
+the scores are flat and the match keeps the localiser's pose (``prior_weight``). A window
+of ±0.15 m and ±2° corrects the localiser's normal error but not a localisation failure
+(such a map is still misregistered, and the gate rejects it).
+
 Bootstrap mode. For the very first map, when there is no grid yet: odometry plus
 correlative scan matching (:class:`fremen.mapping.BootstrapMapper`) on a configured
 geometry, starting at ``initial_pose``.
@@ -50,7 +65,15 @@ from fremen.localisation.common import (
 from fremen.localisation.events import Drop, Outputs
 from fremen.localisation.stamped import OdomBuffer, OdomSample, StampedBuffer
 from fremen.mapping.occupancy import OccupancyMapper, OccupancyMapperConfig
-from fremen.mapping.scanmatch import BootstrapConfig, BootstrapMapper, ScanMatchConfig, align_to_map
+from fremen.mapping.scanmatch import (
+    AnchorField,
+    BootstrapConfig,
+    BootstrapMapper,
+    ScanMatchConfig,
+    align_to_map,
+    anchor_field,
+    match_scan_to_field,
+)
 
 __all__ = [
     "MapperOutputs",
@@ -64,6 +87,12 @@ __all__ = [
 
 def _align_default() -> ScanMatchConfig:
     return ScanMatchConfig(search_xy_m=0.1, search_yaw_rad=math.radians(2.0))
+
+
+def _anchor_default() -> ScanMatchConfig:
+    return ScanMatchConfig(search_xy_m=0.15, search_yaw_rad=math.radians(2.0),
+                           yaw_step_rad=math.radians(0.5), sigma_m=0.05, max_points=120,
+                           min_points=20, min_map_cells=50, fine_steps=2, prior_weight=0.02)
 
 
 @dataclass(frozen=True)
@@ -89,6 +118,10 @@ class PatrolMapperConfig:
         still_linear_mps, still_angular_radps: "still" is a twist below both.
         align: patrol mode: align each scan to the map so far before inserting it.
         align_match: the alignment's (small) search window.
+        anchor_match: patrol mode, once :meth:`PatrolMapper.set_anchor` has given the
+            fixed structure: the window and score field of the match against it.
+        anchor_min_score: an anchor match scoring below this (the mean field value at the
+            endpoints: few of them on fixed walls) keeps the localiser's pose.
         occupancy: the inverse sensor model and the output thresholds.
         autostart: bootstrap mode: start mapping at once, not with the patrol.
         shape_hw, resolution_m, origin: bootstrap mode: the grid to build (the map
@@ -117,6 +150,8 @@ class PatrolMapperConfig:
     still_angular_radps: float = 0.01
     align: bool = False
     align_match: ScanMatchConfig = field(default_factory=_align_default)
+    anchor_match: ScanMatchConfig = field(default_factory=_anchor_default)
+    anchor_min_score: float = 0.2
     occupancy: OccupancyMapperConfig = field(default_factory=OccupancyMapperConfig)
     autostart: bool = False
     shape_hw: tuple[int, int] | None = None
@@ -185,6 +220,8 @@ class PatrolMap:
         scans_inserted: scans that went into it.
         cells_observed: cells some beam reached (a cell reached but neither clearly
             free nor occupied is −1 in ``cells``).
+        scans_anchored: scans inserted at their match against the fixed structure (the
+            others at the localiser's pose).
     """
 
     patrol_id: int
@@ -193,6 +230,7 @@ class PatrolMap:
     geometry: MapGeometry
     scans_inserted: int
     cells_observed: int
+    scans_anchored: int = 0
 
 
 @dataclass
@@ -214,6 +252,7 @@ class _Run:
     ended_s: float | None = None
     fault: FloatArray | None = None  # the injected pose error; applied about ``fault_at``
     fault_at: FloatArray | None = None
+    anchored: int = 0
 
     @property
     def occupancy(self) -> OccupancyMapper | None:
@@ -246,6 +285,10 @@ class PatrolMapper:
         self._ending: _Run | None = None
         self.scans_processed = 0
         self.scans_turning = 0
+        self._anchor: AnchorField | None = None
+        #: Scans inserted at their anchor match, and those that kept the localiser's pose.
+        self.scans_anchored = 0
+        self.scans_unanchored = 0
 
     # ------------------------------------------------------------------ state
     @property
@@ -307,6 +350,19 @@ class PatrolMapper:
         self.map_odom.add(t_s, map_to_odom(p, odom.pose))
         return out
 
+    def set_anchor(self, occupied: npt.ArrayLike, geometry: MapGeometry) -> Outputs:
+        """The structure that never changes, (H, W) True at fixed obstacles in
+        ``geometry`` (map frame; it need not be the grid's): patrol mode then inserts each
+        scan at its match against it (see the module docstring).
+
+        Raises:
+            ValueError: if the mask does not match the geometry.
+        """
+        out = Outputs()
+        self._anchor = anchor_field(occupied, geometry, self.config.anchor_match.sigma_m)
+        out.info(f"anchored to {int(np.count_nonzero(occupied))} fixed cells")
+        return out
+
     def on_map_geometry(self, geometry: MapGeometry) -> Outputs:
         """Patrol mode: the FreMEn grid's geometry, from the map in use."""
         out = Outputs()
@@ -357,7 +413,7 @@ class PatrolMapper:
         t_end = run.ended_s if run.ended_s is not None else run.started_s
         out.patrol_map = PatrolMap(run.patrol_id, t_end, occ.occupancy_grid(thresholded=True),
                                    occ.geometry, occ.scans_inserted,
-                                   int(np.count_nonzero(occ.observed)))
+                                   int(np.count_nonzero(occ.observed)), run.anchored)
         return out
 
     # ------------------------------------------------------------------ internals
@@ -426,12 +482,20 @@ class PatrolMapper:
         pose = compose(t_map_odom, odom.pose)
         if not self._moved(run.last_insert, pose):
             return
+        run.last_insert = pose  # the localiser's: insertions follow its motion
+        if self._anchor is not None:
+            res = match_scan_to_field(self._anchor, scan, pose, cfg.anchor_match)
+            if res.matched and res.score >= cfg.anchor_min_score:
+                pose = res.pose
+                self.scans_anchored += 1
+                run.anchored += 1
+            else:
+                self.scans_unanchored += 1
         if cfg.align:
             res = align_to_map(run.mapper, scan, pose, cfg.align_match)
             if res.matched:
                 pose = res.pose
         run.mapper.insert(scan, pose)
-        run.last_insert = pose
 
     def _moved(self, last: FloatArray | None, now: FloatArray) -> bool:
         if last is None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +55,14 @@ class ScanMatchConfig:
         min_points: fewer usable endpoints than this → no correction.
         min_map_cells: fewer occupied map cells near the scan than this → no correction.
         occupied_log_odds: map cells above this log-odds count as obstacles.
+        fine_steps: the fine stage tries ±this many sub-steps of a quarter of the coarse
+            steps on each axis (4: a full coarse step either way).
+        prior_weight: every candidate's score is lowered by this × its squared offset
+            from the prediction in units of the window (xy and yaw): 0 picks the best
+            match anywhere in the window. Along a direction the map does not constrain
+            (a straight corridor's axis) the scores are flat up to the raster's ripple,
+            and without a prior the ripple would choose; a small weight keeps the
+            prediction there and moves it only where the map says so.
     """
 
     search_xy_m: float = 0.25
@@ -64,10 +73,14 @@ class ScanMatchConfig:
     min_points: int = 20
     min_map_cells: int = 50
     occupied_log_odds: float = 0.5
+    fine_steps: int = 4
+    prior_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.search_xy_m >= 0 and self.search_yaw_rad >= 0):
             raise ValueError("search windows must be >= 0")
+        if self.fine_steps < 0 or not (self.prior_weight >= 0 and math.isfinite(self.prior_weight)):
+            raise ValueError("fine_steps and prior_weight must be >= 0")
         if not (self.yaw_step_rad > 0 and self.sigma_m > 0):
             raise ValueError("yaw_step_rad and sigma_m must be > 0")
         if self.max_points < 1 or self.min_points < 1:
@@ -144,6 +157,34 @@ def _score(
     return np.asarray(v.mean(axis=2), dtype=np.float64)
 
 
+@dataclass(frozen=True, eq=False)
+class AnchorField:
+    """A fixed map prepared once for matching many scans against it: the capped squared
+    distance (cells²) from every cell to its nearest obstacle, for
+    :func:`match_scan_to_field`. Build it with :func:`anchor_field`."""
+
+    geometry: MapGeometry
+    d2_cells: npt.NDArray[np.unsignedinteger]
+    sigma_m: float
+    occupied_cells: npt.NDArray[np.int64]  # (H + 1, W + 1) summed-area table of obstacles
+
+
+def anchor_field(occupied: npt.ArrayLike, geometry: MapGeometry, sigma_m: float) -> AnchorField:
+    """Prepare a fixed obstacle mask (H, W) for :func:`match_scan_to_field` with a score
+    field of width ``sigma_m`` (the distances are kept to 3σ).
+
+    Raises:
+        ValueError: if the mask does not match the geometry.
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    if occ.shape != geometry.shape:
+        raise ValueError(f"anchor mask {occ.shape} does not match the geometry {geometry.shape}")
+    reach = max(1, math.ceil(3 * sigma_m / geometry.resolution_m))
+    sat = np.zeros((occ.shape[0] + 1, occ.shape[1] + 1), dtype=np.int64)
+    sat[1:, 1:] = np.cumsum(np.cumsum(occ, axis=0, dtype=np.int64), axis=1)
+    return AnchorField(geometry, capped_squared_distance(occ, reach), sigma_m, sat)
+
+
 def match_scan(
     occupied: npt.NDArray[np.bool_],
     geometry: MapGeometry,
@@ -164,6 +205,51 @@ def match_scan(
     with the map.
     """
     cfg = config or ScanMatchConfig()
+    return _match(cfg, geometry, scan, predicted_pose,
+                  lambda r0, r1, c0, c1: _crop_d2(occupied, r0, r1, c0, c1, cfg, geometry))
+
+
+def match_scan_to_field(
+    anchor: AnchorField,
+    scan: LaserScan,
+    predicted_pose: npt.ArrayLike,
+    config: ScanMatchConfig | None = None,
+) -> MatchResult:
+    """:func:`match_scan` against a map prepared once by :func:`anchor_field` (its
+    ``sigma_m`` must be the config's): no distance transform per scan.
+
+    Raises:
+        ValueError: if the field was prepared for another ``sigma_m``.
+    """
+    cfg = config or ScanMatchConfig()
+    if not math.isclose(anchor.sigma_m, cfg.sigma_m):
+        raise ValueError(f"the anchor field has sigma_m {anchor.sigma_m}, the match {cfg.sigma_m}")
+
+    def crop(r0: int, r1: int, c0: int, c1: int) -> npt.NDArray[np.unsignedinteger] | None:
+        sat = anchor.occupied_cells
+        n = int(sat[r1, c1] - sat[r0, c1] - sat[r1, c0] + sat[r0, c0])
+        return anchor.d2_cells[r0:r1, c0:c1] if n >= cfg.min_map_cells else None
+
+    return _match(cfg, anchor.geometry, scan, predicted_pose, crop)
+
+
+def _crop_d2(occupied: npt.NDArray[np.bool_], r0: int, r1: int, c0: int, c1: int,
+             cfg: ScanMatchConfig, geometry: MapGeometry) -> npt.NDArray[np.unsignedinteger] | None:
+    crop = occupied[r0:r1, c0:c1]
+    if int(np.count_nonzero(crop)) < cfg.min_map_cells:
+        return None
+    return capped_squared_distance(crop, math.ceil(3 * cfg.sigma_m / geometry.resolution_m))
+
+
+def _match(
+    cfg: ScanMatchConfig,
+    geometry: MapGeometry,
+    scan: LaserScan,
+    predicted_pose: npt.ArrayLike,
+    crop_d2: Callable[[int, int, int, int], npt.NDArray[np.unsignedinteger] | None],
+) -> MatchResult:
+    """The search of :func:`match_scan`, on the squared distances ``crop_d2`` gives for a
+    crop (rows r0:r1, columns c0:c1), or None when the crop holds too little map."""
     pred = np.asarray(predicted_pose, dtype=np.float64).reshape(-1)
     if pred.size != 3 or not np.all(np.isfinite(pred)):
         return MatchResult(np.full(3, np.nan), 0.0, False, "prediction not finite")
@@ -187,10 +273,9 @@ def match_scan(
     r1 = min(h, int(math.ceil(ey.max())) + margin)
     if c1 - c0 < 2 or r1 - r0 < 2:
         return MatchResult(pred, 0.0, False, "scan outside the map")
-    crop = occupied[r0:r1, c0:c1]
-    if int(np.count_nonzero(crop)) < cfg.min_map_cells:
+    d2 = crop_d2(r0, r1, c0, c1)
+    if d2 is None:
         return MatchResult(pred, 0.0, False, "too little map near the scan")
-    d2 = capped_squared_distance(crop, reach)
     fieldv = np.exp(-d2.astype(np.float32) * np.float32(res * res / (2 * cfg.sigma_m**2))).astype(
         np.float32
     )
@@ -201,14 +286,17 @@ def match_scan(
     n_yaw = math.ceil(cfg.search_yaw_rad / cfg.yaw_step_rad)
     dyaw = np.arange(-n_yaw, n_yaw + 1, dtype=np.float64) * cfg.yaw_step_rad
     sc = _score(fieldv, pts_cells, local, dxy, dyaw, bilinear=False)
+    sc -= _prior(cfg, res, dxy, dyaw)
     ti, di = np.unravel_index(int(np.argmax(sc)), sc.shape)
-    best = local + np.array([dxy[di, 0], dxy[di, 1], dyaw[ti]])
-    fine = np.arange(-4, 5, dtype=np.float64) / 4.0
+    off = np.array([dxy[di, 0], dxy[di, 1], dyaw[ti]])
+    fine = np.arange(-cfg.fine_steps, cfg.fine_steps + 1, dtype=np.float64) / 4.0
     fxy = np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2)
     fyaw = fine * cfg.yaw_step_rad
-    sc2 = _score(fieldv, pts_cells, best, fxy, fyaw, bilinear=True)
+    sc2 = _score(fieldv, pts_cells, local + off, fxy, fyaw, bilinear=True)
+    score = sc2.copy()
+    sc2 -= _prior(cfg, res, fxy + off[:2], fyaw + off[2])
     ti, di = np.unravel_index(int(np.argmax(sc2)), sc2.shape)
-    best = best + np.array([fxy[di, 0], fxy[di, 1], fyaw[ti]])
+    best = local + off + np.array([fxy[di, 0], fxy[di, 1], fyaw[ti]])
     # Back from crop cells to the map frame.
     g = best + np.array([c0, r0, 0.0])
     ox, oy, oyaw = geometry.origin
@@ -217,7 +305,17 @@ def match_scan(
     pose = np.array(
         [ox + co * gx - so * gy, oy + so * gx + co * gy, float(wrap_angle(g[2] + oyaw))]
     )
-    return MatchResult(pose, float(sc2[ti, di]), True)
+    return MatchResult(pose, float(score[ti, di]), True)
+
+
+def _prior(cfg: ScanMatchConfig, res: float, dxy: FloatArray, dyaw: FloatArray) -> FloatArray:
+    """(T, D) penalty of offsets dyaw (T,) × dxy (D, 2, cells) from the prediction."""
+    if cfg.prior_weight == 0.0:
+        return np.zeros((dyaw.size, dxy.shape[0]))
+    sxy = max(cfg.search_xy_m / res, 1.0)
+    syaw = max(cfg.search_yaw_rad, cfg.yaw_step_rad)
+    r2 = (dxy[:, 0] ** 2 + dxy[:, 1] ** 2) / sxy**2
+    return cfg.prior_weight * (r2[None, :] + (dyaw**2 / syaw**2)[:, None])
 
 
 @dataclass(frozen=True)

@@ -163,11 +163,16 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
         },
         "localiser": {"initial_pose": list(load_robot().dock.pose),
                       "initial_std": [0.05, 0.05, 0.03]},
+        # The floor plan is also the structure that never changes: the patrol maps are
+        # anchored to its walls (fremen.mapping.patrol).
         "mapper": {"mode": "patrol", "max_usable_range_m": 5.0,
+                   "anchor_map_yaml": str(seed_yaml),
                    "pose_faults": {pid: list(k) for pid, k in cfg.inject_failure}},
         "planner": {"ompl_seed": cfg.seed + 1},
         "patrol": {"waypoints": [list(w) for w in WAYPOINTS],
-                   "schedule": {"times_h": list(cfg.hours), "grace_s": 1800.0},
+                   # The run's patrols and no more: the figures are the table's.
+                   "schedule": {"times_h": list(cfg.hours), "grace_s": 1800.0,
+                                "until_s": schedule_end_s(cfg, start_s, load_world().utc_offset_s)},
                    "report_wait_s": 120.0},
     }
     if "recorder" in registry.NODES:
@@ -210,6 +215,21 @@ class Progress:
     def done(self) -> None:
         if self.tty:
             sys.stderr.write("\n")
+
+
+def schedule_end_s(cfg: DemoConfig, start_s: float, utc_offset_s: float) -> float:
+    """The start of the first patrol slot after the run's ``days × patrols_per_day``
+    (Unix s): no patrol starts from then on, so that no map the table does not show is
+    integrated while the run is scored."""
+    n = cfg.days * cfg.patrols_per_day
+    local0 = start_s + utc_offset_s
+    day0 = math.floor(local0 / 86400.0) * 86400.0
+    slots: list[float] = []
+    k = 0
+    while len(slots) <= n:
+        slots += [t for h in cfg.hours if (t := day0 + k * 86400.0 + h * 3600.0) >= local0]
+        k += 1
+    return slots[n] - utc_offset_s
 
 
 # ---------------------------------------------------------------------- evaluation

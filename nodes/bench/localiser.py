@@ -34,10 +34,17 @@ def bench_localiser(quick: bool = False) -> list[Figure]:
 def bench_mapper(quick: bool = False) -> list[Figure]:
     r = core.bench_insert(1081, repeats=20 if quick else 200)
     r_short = core.bench_insert(1081, repeats=20 if quick else 200, range_max_m=10.0)
+    a = core.bench_anchor(repeats=20 if quick else 200)
     return [
         Figure("insert one 1081-beam scan (30 m range)", r["insert_median_ms"], "ms", "<= 2"),
         Figure("insert one 1081-beam scan (10 m range)", r_short["insert_median_ms"], "ms", "-"),
         Figure("mean beam length (30 m set-up)", r["mean_range_m"], "m", "-"),
+        # The demo inserts about 40 scans per wall second (12x real time): 3 ms each is
+        # an eighth of a core.
+        Figure("anchor: match one scan to the fixed walls", a["match_median_ms"], "ms", "<= 3"),
+        Figure("anchor: position error after the match (from 5 cm off)", a["error_m"], "m",
+               "<= 0.025"),
+        Figure("anchor: prepare the fixed walls, 2500 x 2500", a["prepare_s"], "s", "-"),
     ]
 
 

@@ -16,6 +16,8 @@ from fremen.localisation.common import LaserScan, MapGeometry
 from fremen.localisation.likelihood import build_likelihood_field, raycast
 from fremen.localisation.mcl import MclConfig, MonteCarloLocaliser, SensorModelConfig
 from fremen.mapping.occupancy import OccupancyMapper
+from fremen.mapping.patrol import PatrolMapperConfig
+from fremen.mapping.scanmatch import anchor_field, match_scan_to_field
 
 
 def office_grid(
@@ -131,3 +133,34 @@ def bench_insert(
         "no_return_beams": int(np.sum(r >= range_max_m)),
         "insert_median_ms": 1e3 * float(np.median(times)),
     }
+
+
+def bench_anchor(repeats: int = 100, seed: int = 0) -> dict[str, Any]:
+    """The patrol mapper's anchoring on the 2500 × 2500 office: seconds to prepare the
+    fixed structure once, and median milliseconds to match one 1081-beam scan (10 m
+    range) against it, from a pose 5 cm and 1° off, with the mapper's default window."""
+    rng = np.random.default_rng(seed)
+    shape = (2500, 2500)
+    g = office_grid(shape, rng, room_cells=160)
+    geo = MapGeometry(shape, 0.05)
+    field = build_likelihood_field(g, geo)
+    pose = np.array([62.1, 61.7, 0.4])
+    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
+    gp = geo.to_grid_frame(pose)
+    r = raycast(field, np.tile(gp[:2], (angles.size, 1)), gp[2] + angles, 10.0, max_iterations=2000)
+    scan = LaserScan.from_ranges(
+        np.where(r >= 10.0, np.inf, r), angles[0], angles[1] - angles[0], 0.02, 10.0
+    )
+    cfg = PatrolMapperConfig().anchor_match
+    t = time.perf_counter()
+    anchor = anchor_field(g == 100, geo, cfg.sigma_m)
+    prepare_s = time.perf_counter() - t
+    off = pose + np.array([0.04, -0.03, math.radians(1.0)])
+    times, errs = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = match_scan_to_field(anchor, scan, off, cfg)
+        times.append(time.perf_counter() - t)
+        errs.append(math.hypot(*(res.pose[:2] - pose[:2])))
+    return {"prepare_s": prepare_s, "match_median_ms": 1e3 * float(np.median(times)),
+            "error_m": float(np.median(errs))}

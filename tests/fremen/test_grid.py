@@ -201,6 +201,12 @@ def test_models_static_averaged_and_persistence():
     assert lam == pytest.approx((1 / 600 + 0) / 2)
     far = g.predict(T0 + 1200 + 50 / lam, persistence=True)[0, 0]
     assert far == pytest.approx(g.predict(T0 + 1200 + 50 / lam, persistence=False)[0, 0], abs=1e-6)
+    # A time long before the last observation is as far from it: the model, not the
+    # last state, answers (a held-out time already past is not the last state's).
+    past = g.predict(T0 + 1200 - 50 / lam, persistence=True)[0, 0]
+    assert past == pytest.approx(g.predict(T0 + 1200 - 50 / lam, persistence=False)[0, 0], abs=1e-6)
+    series = g.predict_series([0], [T0 + 1200 - 50 / lam, T0 + 1200, T0 + 1200 + 50 / lam])[0]
+    np.testing.assert_allclose(series, [past, 1.0, far], atol=1e-6)
 
 
 def test_memory_grows_with_changing_cells_only():

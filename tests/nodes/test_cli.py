@@ -64,6 +64,20 @@ def test_map_from_sim_writes_a_loadable_seed_map(tmp_path):
     assert (cells == 100).any() and (cells == 0).any() and (cells == -1).any()
 
 
+def test_map_from_sim_writes_the_floor_plan_with_its_doors_unknown(tmp_path):
+    plan, truth = tmp_path / "plan.yaml", tmp_path / "truth.yaml"
+    assert main(["map", "from-sim", "--floor-plan", "--out", str(plan)]) == 0
+    assert main(["map", "from-sim", "--out", str(truth)]) == 0
+    p, meta = mapio.load_map_yaml(plan)
+    t, _ = mapio.load_map_yaml(truth)
+    # office_a's door leaf, shut at 06:00, is in the ground truth and unknown in the plan.
+    row = int(round((9.0 - meta.origin[1]) / meta.resolution_m))
+    col = int(round((7.5 - meta.origin[0]) / meta.resolution_m))
+    assert (t[row - 1 : row + 2, col] == 100).any()
+    assert (p[row - 1 : row + 2, col] == -1).any() and not (p[row - 1 : row + 2, col] == 100).any()
+    assert ((t == 100) | (p != 100)).all()  # every fixed wall of the plan is in the truth
+
+
 def test_bench_fuzz_quick_finds_no_crash(tmp_path, capsys):
     out = tmp_path / "fuzz.json"
     assert main(["bench", "fuzz", "--quick", "--json", str(out)]) == 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from planner.patrol import (
     NavOutcome,
     NavResult,
@@ -224,3 +226,11 @@ def test_a_schedule_of_times_of_day_starts_once_per_slot() -> None:
     assert not sched.is_due(saturday, None)
     # A time zone an hour east: 06:30 local is 05:30 UTC.
     assert sched.slot(MONDAY_6 + 1800.0 - 3600.0, 3600.0) == MONDAY_6 + 1800.0 - 3600.0
+
+
+def test_a_schedule_ends_at_until() -> None:
+    sched = PatrolSchedule(times_h=(6.5, 15.0), until_s=MONDAY_6 + 9 * 3600.0)  # Mon 15:00
+    assert sched.is_due(MONDAY_6 + 1900.0, None)
+    assert not sched.is_due(MONDAY_6 + 9 * 3600.0 + 60.0, MONDAY_6 + 1850.0)
+    with pytest.raises(ValueError, match="until_s"):
+        PatrolSchedule(until_s=math.inf)

@@ -6,15 +6,17 @@ import logging
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.ndimage import binary_dilation
 
 from fremen.localisation import LaserScan, MapGeometry, compose, relative
 from fremen.localisation.stamped import OdomSample
 from fremen.mapping import OccupancyMapper
 from fremen.mapping.patrol import PatrolMapper, PatrolMapperConfig, Stillness, map_to_odom
 
-from ..localisation.conftest import room_geometry, room_scan
+from ..localisation.conftest import room_geometry, room_grid, room_scan
 
 GEO = room_geometry()
 POSE = np.array([3.1, 3.2, 0.4])
@@ -239,3 +241,33 @@ def test_pose_faults_load_from_yaml_keys() -> None:
 
     with pytest.raises(ConfigError, match="keys must be integers"):
         from_mapping(PatrolMapperConfig, {"pose_faults": {"third": [0, 0, 0]}}, "x.yaml")
+
+
+def test_an_anchor_pins_the_map_to_the_fixed_walls() -> None:
+    """The localiser's pose 7 cm and 1° off: with the room's walls as the anchor, every
+    wall the patrol map marks lies within a cell of the room's; without, a fifth do not."""
+    walls = room_grid() == 100
+    near_walls = binary_dilation(walls)
+    off = compose(POSE, [0.04, -0.06, math.radians(1.0)])
+    on_walls = {}
+    for anchored in (False, True):
+        core = _core(still_time_s=0.0)
+        if anchored:
+            assert core.set_anchor(walls, GEO).logs
+        core.on_patrol_state(1, True, 10.0)
+        _odom(core, 10.0, POSE)
+        core.on_pose(10.0, off)
+        core.on_scan(room_scan(POSE, n_beams=720), 10.0)
+        assert (core.scans_anchored, core.scans_unanchored) == ((1, 0) if anchored else (0, 0))
+        core.on_patrol_state(1, False, 10.5)
+        _odom(core, 10.5, POSE, moving=False)
+        pm = core.tick().patrol_map
+        assert pm is not None and pm.scans_anchored == int(anchored)
+        occ = pm.cells == 100
+        on_walls[anchored] = np.count_nonzero(occ & near_walls) / np.count_nonzero(occ)
+    assert on_walls[True] > 0.99 and on_walls[False] < 0.9, on_walls
+
+
+def test_an_anchor_must_match_its_geometry() -> None:
+    with pytest.raises(ValueError, match="does not match"):
+        _core().set_anchor(np.zeros((4, 4), dtype=bool), GEO)

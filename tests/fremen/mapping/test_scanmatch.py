@@ -6,15 +6,20 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from fremen.localisation import relative
+from fremen.localisation import LaserScan, MapGeometry, relative
+from fremen.localisation.likelihood import LikelihoodFieldConfig, build_likelihood_field, raycast
 from fremen.mapping import (
     BootstrapConfig,
     BootstrapMapper,
     OccupancyMapper,
     ScanMatchConfig,
     align_to_map,
+    anchor_field,
     match_scan,
+    match_scan_to_field,
 )
 
 from ..localisation.conftest import room_geometry, room_grid, room_scan
@@ -95,3 +100,84 @@ def test_bootstrap_config_refuses_bad_submaps() -> None:
         BootstrapConfig(submap_travel_m=0.0)
     with pytest.raises(ValueError):
         BootstrapConfig(keyframe_d_m=-1.0)
+
+
+# --------------------------------------------------------------------------- anchoring
+def _scan_of(grid: np.ndarray, pose: np.ndarray, range_max_m: float = 6.0) -> LaserScan:
+    """A 270° scan of ``grid`` (5 cm cells at the origin) from ``pose``, ray-cast on a 5×
+    finer copy so that it is not tied to the lattice."""
+    up = 5
+    fine = np.kron(grid, np.ones((up, up), dtype=np.int8))
+    fgeo = MapGeometry(fine.shape, 0.05 / up, (0.0, 0.0, 0.0))
+    fld = build_likelihood_field(fine, fgeo, LikelihoodFieldConfig(max_dist_m=0.2))
+    angles = np.linspace(-0.75 * np.pi, 0.75 * np.pi, 541)
+    g = fgeo.to_grid_frame(np.asarray(pose, dtype=np.float64))
+    r = raycast(fld, np.tile(g[:2], (angles.size, 1)), g[2] + angles, range_max_m,
+                max_iterations=4000)
+    r = np.where(r >= range_max_m, np.inf, r)
+    return LaserScan.from_ranges(r, angles[0], angles[1] - angles[0], 0.05, range_max_m)
+
+
+def _corridor(door: bool) -> tuple[np.ndarray, MapGeometry]:
+    """A 30 m corridor 1.5 m wide (walls at y = 0.5 m and 2 m), with a 1 m door frame
+    in the south wall at x = 15-16 m if ``door``."""
+    g = np.zeros((50, 600), dtype=np.int8)
+    g[10, :] = g[40, :] = 100
+    if door:
+        g[10, 300:320] = 0
+        g[:10, 299] = g[:10, 320] = 100  # the frame's jambs and the room behind
+        g[0, 299:321] = 100
+    return g, MapGeometry(g.shape, 0.05, (0.0, 0.0, 0.0))
+
+
+ANCHOR = ScanMatchConfig(search_xy_m=0.15, search_yaw_rad=math.radians(2.0),
+                         yaw_step_rad=math.radians(0.5), sigma_m=0.05, max_points=120,
+                         fine_steps=2, prior_weight=0.02)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(-0.1, 0.1), st.floats(-0.1, 0.1), st.floats(-2.0, 2.0))
+def test_a_prepared_field_matches_as_the_mask_does(dx: float, dy: float, deg: float) -> None:
+    geo = room_geometry()
+    truth = np.array([3.0, 3.0, 0.3])
+    scan = room_scan(truth)
+    occ = room_grid() == 100
+    pred = truth + np.array([dx, dy, math.radians(deg)])
+    a = match_scan(occ, geo, scan, pred, ANCHOR)
+    b = match_scan_to_field(anchor_field(occ, geo, ANCHOR.sigma_m), scan, pred, ANCHOR)
+    assert a.matched and b.matched
+    np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    assert a.score == pytest.approx(b.score)
+
+
+def test_along_a_featureless_corridor_the_prior_keeps_the_prediction() -> None:
+    grid, geo = _corridor(door=False)
+    truth = np.array([15.0, 1.2, 0.0])
+    scan = _scan_of(grid, truth)
+    pred = truth + np.array([0.1, 0.06, math.radians(1.0)])
+    res = match_scan_to_field(anchor_field(grid == 100, geo, ANCHOR.sigma_m), scan, pred, ANCHOR)
+    assert res.matched
+    # Nothing along the axis to match: kept. Across it and in heading, corrected to
+    # within half a cell (a wall's face is half a cell from the centre of its cell).
+    assert abs(res.pose[0] - pred[0]) < 0.005
+    assert abs(res.pose[1] - truth[1]) < 0.026 and abs(res.pose[2]) < math.radians(0.3)
+
+
+def test_a_door_frame_pins_the_match_along_the_corridor() -> None:
+    grid, geo = _corridor(door=True)
+    truth = np.array([15.3, 1.2, 0.0])
+    scan = _scan_of(grid, truth)
+    pred = truth + np.array([0.1, -0.05, math.radians(-1.0)])
+    res = match_scan_to_field(anchor_field(grid == 100, geo, ANCHOR.sigma_m), scan, pred, ANCHOR)
+    assert res.matched
+    # 11 cm off before; within half a cell on each axis after.
+    assert np.all(np.abs(res.pose[:2] - truth[:2]) < 0.026) and abs(res.pose[2]) < math.radians(0.3)
+
+
+def test_an_anchor_field_refuses_a_mismatch() -> None:
+    geo = room_geometry()
+    with pytest.raises(ValueError, match="does not match"):
+        anchor_field(np.zeros((3, 3), dtype=bool), geo, 0.05)
+    fld = anchor_field(room_grid() == 100, geo, 0.1)
+    with pytest.raises(ValueError, match="sigma_m"):
+        match_scan_to_field(fld, room_scan(np.array([3.0, 3.0, 0.0])), [3.0, 3.0, 0.0], ANCHOR)

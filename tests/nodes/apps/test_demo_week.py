@@ -1,0 +1,55 @@
+"""End to end: the default demo, seven simulated days, held to what the README states.
+
+The README's seven-day table is this run (seed 0). Where the demo meets its target the
+test asserts the target. Where it does not, the test asserts the figure the README
+states, with a margin for the run-to-run spread of a live stack (thread timing moves
+the filter's resampling), so that the figure cannot get worse unseen:
+
+* localisation p95 ≤ 0.30 m and max ≤ 0.50 m (stated: 0.245 m and 0.392 m; targets
+  0.10 m and 0.25 m, not met);
+* FreMEn / static error on the changing cells ≤ 1.0 (stated 0.93; target 0.75, not met);
+* the gate on the run's own maps: shifts of 0.3-1 m rejected ≥ 75 % (stated 86-93 %;
+  target 100 %, not met).
+
+The one-day test (``test_demo_e2e.py``) runs the same loop in CI in a minute; this one
+takes about seven.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import REPO
+
+pytestmark = pytest.mark.system
+
+
+def test_the_default_demo_for_a_week(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "nodes.cli", "demo", "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    print(proc.stdout[-6000:])
+    summary = json.loads((out / "summary.json").read_text())
+    fig = {f["name"]: f["value"] for f in summary["figures"]}
+    rows = summary["patrols"]
+    assert len(rows) == 28
+    # Met: asserted at the targets.
+    assert fig["patrols docked"] == 100.0
+    assert fig["normal patrol maps accepted"] >= 95.0
+    assert fig["achieved real-time factor while patrolling"] >= 10.0
+    assert fig["FreMEn error / averaged error"] <= 1.0
+    assert fig["gate: normal maps passed, held-out half"] >= 95.0
+    for deg in (5, 10, 20):
+        assert fig[f"gate: rejected, knocked 0 m {deg} deg"] == 100.0
+    # Not met: held at the README's figures.
+    assert fig["localisation error p95, all patrols"] <= 0.30
+    assert fig["localisation error max, all patrols"] <= 0.50
+    assert fig["FreMEn error / static error"] <= 1.0
+    for shift in ("0.3", "0.5", "1"):
+        assert fig[f"gate: rejected, knocked {shift} m 0 deg"] >= 75.0
