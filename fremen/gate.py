@@ -34,17 +34,18 @@ class GateConfig:
         max_score: maps scoring above this against the prediction are rejected (the
             score is in [0, 1], see :func:`fremen.anomaly.score_patrol_map`). The
             default is calibrated on the live mapper's own patrol maps of a training
-            run (``fremen-nav demo --seed 1``, seven days): 1.5 × the highest score of
-            its first half's normal maps, 0.194, a first evening's map whose shut
-            cupboards and doors the model had only seen open (§III-C; the rule of
-            :mod:`nodes.experiments.gate`, which every demo run reports).
+            run (``fremen-nav demo --seed 1``, seven days, maps anchored to the floor
+            plan): 1.5 × the highest score of its first half's normal maps, 0.166, a
+            first evening's map whose shut cupboards and doors the model had only seen
+            open (§III-C; the rule of :mod:`nodes.experiments.gate`, which every demo
+            run reports).
         promote_after: how many consecutive later maps must agree with a rejected map
             for it to be promoted.
         min_observed_cells: a map observing fewer cells is rejected as empty.
         score: the score's tolerance and thresholds.
     """
 
-    max_score: float = 0.29
+    max_score: float = 0.25
     promote_after: int = 3
     min_observed_cells: int = 100
     score: AnomalyScoreConfig = field(default_factory=AnomalyScoreConfig)

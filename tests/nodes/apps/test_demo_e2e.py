@@ -10,9 +10,11 @@ where a one-day run cannot reach them, as noted:
   0.10 m and max ≤ 0.25 m in each. The evening and the next early morning find every
   door and cupboard on the corridor shut, which the model has seen open only (or once):
   the corridor is then a featureless tube for 20 m, the mismatched fronts pull the
-  filter, and the targets are not met (runs gave p95 9-21 cm, and once 48 cm with a max
-  of 53 cm). For those the test bounds p95 ≤ 0.50 m and max ≤ 0.75 m: that catches a
-  lost robot (errors of metres), not this known defect (README, "What is not met");
+  filter, and the targets are not met there: the first evening's p95 was 9-21 cm over
+  runs and once, in CI, 48 cm with a max of 53 cm; anchoring the patrol maps to the
+  floor plan keeps that error out of the model but not out of the localiser (13-18 cm
+  since). For those patrols the test bounds p95 ≤ 0.50 m and max ≤ 0.75 m over the
+  whole run: that catches a lost robot (errors of metres), not this known defect;
 * recoveries: ≤ 3 a patrol on average and ≤ 8 in any (a navigator gives up a goal
   after 8), rather than ≤ 3 in every patrol: the injected patrol's map is built off the
   pose, and a busy machine's reaction times add a few;
