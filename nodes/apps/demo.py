@@ -157,9 +157,16 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
             "laser": {"kind": "scip", "host": "127.0.0.1", "port": laser_port,
                       "range_max_m": 10.0, "stamp": "device", "skip": 3},
         },
+        # Eq. (2)'s persistence off: it models a state that lasts an exponentially
+        # distributed time, while these doors open and shut on a timetable. Three hours
+        # after the 07:00 patrol saw office_a's door shut, it still held the 10:00
+        # prediction at p 0.7-0.9, so the planner found no way in on every 10:00 patrol
+        # of the training run (seed 1), though the door is open then on 85 % of days;
+        # its held-out error there was 0.42 with it and 0.41 without.
         "map_server": {
             "grid_path": str(out / "office.fremen"), "seed_map_yaml": str(seed_yaml),
             "seed_time": iso(start_s - 3600.0, load_world().utc_offset_s),
+            "persistence": False,
         },
         "localiser": {"initial_pose": list(load_robot().dock.pose),
                       "initial_std": [0.05, 0.05, 0.03]},

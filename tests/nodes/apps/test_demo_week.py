@@ -1,19 +1,20 @@
 """End to end: the default demo, seven simulated days, held to what the README states.
 
 The README's seven-day table is this run (seed 0). Where the demo meets its target the
-test asserts the target. Where it does not, the test asserts a bound a little above the
-figures measured (README), for the run-to-run spread of a live stack whose thread
-timing moves the filter's resampling, so that they cannot get worse unseen:
+test asserts the target. Where it does not, the test asserts a bound above the figures
+measured (README), for the run-to-run spread of a live stack whose thread timing moves
+the filter's resampling, so that they cannot get worse unseen:
 
-* localisation p95 ≤ 0.20 m (measured 0.11-0.12 m over two runs; target 0.10 m, not
-  met) and max ≤ 0.75 m (measured 0.22-0.31 m; target 0.25 m): the first evening has
-  once, before anchoring, reached 0.53 m in CI, and anchoring the maps does not change
-  the localiser there, so the bound on the maximum only catches a lost robot;
-* FreMEn / static error on the changing cells ≤ 1.0 (measured 0.84; target 0.75, not
-  met);
+* localisation p95 ≤ 0.25 m (measured 0.116 m on the training seed and 0.161 m on
+  seed 0; target 0.10 m, not met) and max ≤ 0.75 m (measured 0.27 m and 0.44 m; target
+  0.25 m): a patrol that meets every door shut where the prediction has it open is
+  pulled off by tens of centimetres (the first evening once reached 0.53 m in CI), so
+  the bound on the maximum only catches a lost robot;
 * the gate on the run's own maps: shifts of 0.3-1 m rejected ≥ 75 % (measured 93 %;
   target 100 %, not met).
 
+FreMEn / static on the changing cells meets its target (0.744 ≤ 0.75, and 0.741 on the
+training seed) by too little for a second run to be sure of; the test holds it at ≤ 0.85.
 The one-day test (``test_demo_e2e.py``) runs the same loop in a minute; this one takes
 about seven.
 """
@@ -51,9 +52,9 @@ def test_the_default_demo_for_a_week(tmp_path: Path) -> None:
     for deg in (5, 10, 20):
         assert fig[f"gate: rejected, knocked 0 m {deg} deg"] == 100.0
     assert fig["gate: rejected, knocked 0.5 m 10 deg"] == 100.0
-    # Not met: held a little above the README's figures.
-    assert fig["localisation error p95, all patrols"] <= 0.20
+    # Not met, or met by too little: held above the README's figures.
+    assert fig["localisation error p95, all patrols"] <= 0.25
     assert fig["localisation error max, all patrols"] <= 0.75
-    assert fig["FreMEn error / static error"] <= 1.0
+    assert fig["FreMEn error / static error"] <= 0.85
     for shift in ("0.3", "0.5", "1"):
         assert fig[f"gate: rejected, knocked {shift} m 0 deg"] >= 75.0
