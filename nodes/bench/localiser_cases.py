@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from fremen.localisation.common import LaserScan, MapGeometry
-from fremen.localisation.likelihood import build_likelihood_field, raycast
+from fremen.localisation.likelihood import LikelihoodField, build_likelihood_field, raycast
 from fremen.localisation.mcl import MclConfig, MonteCarloLocaliser, SensorModelConfig
 from fremen.mapping.occupancy import OccupancyMapper
 from fremen.mapping.patrol import PatrolMapperConfig
@@ -36,6 +36,22 @@ def office_grid(
     g[rng.integers(0, h, n), rng.integers(0, w, n)] = 100
     g[: h // 50, :] = -1
     return g
+
+
+def simulated_scan(
+    field: LikelihoodField, pose: np.ndarray, n_beams: int, range_max_m: float
+) -> tuple[LaserScan, np.ndarray]:
+    """A 270° scan of ``n_beams`` ray-cast on ``field`` from base_link ``pose`` (map
+    frame, the laser at base_link), and its raw ranges (``range_max_m`` for no return)."""
+    geo = field.geometry
+    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, n_beams)
+    g = geo.to_grid_frame(pose)
+    r = raycast(field, np.tile(g[:2], (n_beams, 1)), g[2] + angles, range_max_m,
+                max_iterations=2000)
+    scan = LaserScan.from_ranges(
+        np.where(r >= range_max_m, np.inf, r), angles[0], angles[1] - angles[0], 0.02, range_max_m
+    )
+    return scan, r
 
 
 def bench_field_build(
@@ -66,12 +82,7 @@ def bench_update(
     geo = MapGeometry(shape, 0.05)
     field = build_likelihood_field(g, geo)
     truth = np.array([7.3, 7.6, 0.3])
-    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
-    gt = geo.to_grid_frame(truth)
-    r = raycast(field, np.tile(gt[:2], (angles.size, 1)), gt[2] + angles, 20.0, max_iterations=2000)
-    scan = LaserScan.from_ranges(
-        np.where(r >= 20.0, np.inf, r), angles[0], angles[1] - angles[0], 0.02, 20.0
-    )
+    scan, _ = simulated_scan(field, truth, 1081, 20.0)
     cfg = MclConfig(
         min_particles=n_particles,
         max_particles=n_particles,
@@ -112,14 +123,7 @@ def bench_insert(
     geo = MapGeometry(shape, 0.05)
     field = build_likelihood_field(g, geo)
     pose = np.array([62.1, 61.7, 0.4])
-    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, n_beams)
-    gp = geo.to_grid_frame(pose)
-    r = raycast(
-        field, np.tile(gp[:2], (n_beams, 1)), gp[2] + angles, range_max_m, max_iterations=2000
-    )
-    scan = LaserScan.from_ranges(
-        np.where(r >= range_max_m, np.inf, r), angles[0], angles[1] - angles[0], 0.02, range_max_m
-    )
+    scan, r = simulated_scan(field, pose, n_beams, range_max_m)
     mapper = OccupancyMapper(geo)
     times = []
     for _ in range(repeats):
@@ -145,12 +149,7 @@ def bench_anchor(repeats: int = 100, seed: int = 0) -> dict[str, Any]:
     geo = MapGeometry(shape, 0.05)
     field = build_likelihood_field(g, geo)
     pose = np.array([62.1, 61.7, 0.4])
-    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
-    gp = geo.to_grid_frame(pose)
-    r = raycast(field, np.tile(gp[:2], (angles.size, 1)), gp[2] + angles, 10.0, max_iterations=2000)
-    scan = LaserScan.from_ranges(
-        np.where(r >= 10.0, np.inf, r), angles[0], angles[1] - angles[0], 0.02, 10.0
-    )
+    scan, _ = simulated_scan(field, pose, 1081, 10.0)
     cfg = PatrolMapperConfig().anchor_match
     t = time.perf_counter()
     anchor = anchor_field(g == 100, geo, cfg.sigma_m)
