@@ -21,12 +21,16 @@ grow with the error; doors, cupboards, chairs and people that the model has lear
 expect add little. But along a corridor a shift moves only the few cells at door frames
 and wall ends, and the shares hardly notice. So the score has a third part:
 
-* ``registration``: the patrol map's structure is matched against the model's likely
-  structure (p ≥ 0.5) over shifts of up to ``register_within_m`` (a chamfer match on the
+* ``registration``: the patrol map's structure is matched against the model's
+  structure over shifts of up to ``register_within_m`` (a chamfer match on the
   distance transform, capped at ``register_cap_m``). When the best shift is more than
   ``register_tolerance_m`` from none, the part is the share of the chamfer cost that
   shift removes: a map 0.3 m off along a corridor is matched far better 0.3 m back,
-  however few cells say so.
+  however few cells say so. The match is against what the model deems *possibly*
+  occupied (p ≥ ``possible_probability``), as ``unexplained`` is: in the evening a
+  corridor's doors are shut where the model has them open on most patrols, and against
+  the likely structure alone each shut leaf would cost the same at every shift and hide
+  the few cells (the corridor's end) that a shift does move.
 
 The score is the largest of the three, in [0, 1]. A map one cell off scores as a
 perfectly registered one. Distances use the localiser's exact capped distance transform.
@@ -159,24 +163,24 @@ def score_patrol_map(
         float(_far(obs >= cfg.occupied_value, sure, cfg.tolerance_cells).mean())
         if n_sure >= cfg.min_structure_cells else 0.0
     )
-    registration, offset = _registration(occ, known_pred & (pred >= 0.5), cfg)
+    registration, offset = _registration(occ, known_pred & (pred >= cfg.possible_probability), cfg)
     return AnomalyScore(max(unexplained, missing, registration), unexplained, missing, n_occ,
                         n_sure, registration, offset)
 
 
 def _registration(
-    occ: npt.NDArray[np.bool_], likely: npt.NDArray[np.bool_], cfg: AnomalyScoreConfig,
+    occ: npt.NDArray[np.bool_], structure: npt.NDArray[np.bool_], cfg: AnomalyScoreConfig,
     resolution_m: float = 0.05,
 ) -> tuple[float, tuple[float, float]]:
-    """The best shift of ``occ`` onto ``likely`` (cells) and the share of the chamfer
+    """The best shift of ``occ`` onto ``structure`` (cells) and the share of the chamfer
     cost it removes, 0 when within the tolerance. Shifts in cells; the resolution only
     converts the config's metres (the grid's own: the map server's are 5 cm)."""
-    if cfg.register_within_m <= 0 or not occ.any() or not likely.any():
+    if cfg.register_within_m <= 0 or not occ.any() or not structure.any():
         return 0.0, (0.0, 0.0)
     step = max(1, int(round(cfg.register_step_m / resolution_m)))
     k = int(cfg.register_within_m / resolution_m) // step
     cap = max(1, int(math.ceil(cfg.register_cap_m / resolution_m)))
-    d = np.sqrt(capped_squared_distance(likely, cap).astype(np.float64))
+    d = np.sqrt(capped_squared_distance(structure, cap).astype(np.float64))
     pts = np.argwhere(occ)
     if pts.shape[0] > cfg.register_points:
         pts = pts[:: int(math.ceil(pts.shape[0] / cfg.register_points))]

@@ -155,7 +155,7 @@ class LocaliserNode(Node):
             cells, res, origin, stamp = messages.grid_of(msg)
             geo = geometry_of_grid(cells, res, origin)
             t0 = time.perf_counter()
-            prepared = self.core.prepare_map(cells, geo)  # seconds on a large map: unlocked
+            prepared = self.core.prepare_map(cells, geo, stamp)  # seconds on a large map: unlocked
             build_s = time.perf_counter() - t0
         except (messages.MessageError, ValueError) as exc:
             self.drops.drop("bad_map", str(exc))

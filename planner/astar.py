@@ -305,7 +305,7 @@ class _Lattice:
         corners_x: FloatArray = np.zeros(0)
         corners_y: FloatArray = np.zeros(0)
         if dx != 0.0:
-            kx = np.arange(math.floor(min(x0, x1)) + 1, math.ceil(max(x0, x1)))
+            kx = np.arange(math.floor(min(x0, x1)) + 1, math.ceil(max(x0, x1)), dtype=np.float64)
             tx = (kx - x0) / dx
             ts.append(tx)
             yc = y0 + tx * dy

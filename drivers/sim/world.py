@@ -445,11 +445,16 @@ class World:
         origin_xy: tuple[float, float],
         shape_hw: tuple[int, int],
         outside: int = UNKNOWN,
+        leaves_shut: bool = False,
     ) -> NDArray[np.int8]:
         """The building as an architect draws it: walls and fixed furniture occupied,
         every door leaf and cupboard front unknown (−1) in both its positions, since a plan
         cannot say whether it is open, no chairs, nobody in it; free elsewhere inside the
-        building, ``outside`` beyond. A seed map that knows nothing of what changes."""
+        building, ``outside`` beyond. A seed map that knows nothing of what changes.
+
+        With ``leaves_shut``, the leaves and fronts are drawn shut instead (occupied in
+        their closed position, unknown in their open one), as a plan draws its doors and
+        as the building stands at night."""
         h, w = int(shape_hw[0]), int(shape_hw[1])
         cx = origin_xy[0] + (np.arange(w) + 0.5) * resolution_m
         cy = origin_xy[1] + (np.arange(h) + 0.5) * resolution_m
@@ -462,6 +467,9 @@ class World:
         plan = rasterise_segments(self.static_segments, resolution_m, origin_xy, shape_hw,
                                   background=background)
         plan[doors & (plan != OCCUPIED)] = UNKNOWN
+        if leaves_shut:
+            closed = self._door_closed[~np.isnan(self._door_closed[:, 0])]
+            plan[rasterise_segments(closed, resolution_m, origin_xy, shape_hw) == OCCUPIED] = OCCUPIED
         return plan
 
     def rasterise(

@@ -204,6 +204,7 @@ def build_likelihood_field(
     geometry: MapGeometry,
     config: LikelihoodFieldConfig | None = None,
     workers: int = 1,
+    extra_obstacles: npt.ArrayLike | None = None,
 ) -> LikelihoodField:
     """Build the likelihood field of an OccupancyGrid. Pure; safe in a worker thread.
 
@@ -212,6 +213,10 @@ def build_likelihood_field(
         geometry: the grid's shape, resolution and origin (map frame).
         config: thresholds and distance cap.
         workers: threads for the distance transform.
+        extra_obstacles: (H, W) or flat bool, cells that count as obstacles in the
+            distance field besides the map's occupied ones (e.g. cells that other
+            recent predictions had occupied). They leave :attr:`LikelihoodField.state`
+            alone, so free-space sampling still follows the map.
 
     Raises:
         ValueError: if the array does not match ``geometry.shape``.
@@ -223,9 +228,16 @@ def build_likelihood_field(
     grid = grid.reshape(geometry.shape)
     state = classify_cells(grid, cfg)
     k = max(1, math.ceil(cfg.max_dist_m / geometry.resolution_m - 1e-9))
-    d2 = capped_squared_distance(state == 1, k, workers=workers, border=1)
+    obstacles = state == 1
+    if extra_obstacles is not None:
+        extra = np.asarray(extra_obstacles, dtype=bool)
+        if extra.size != obstacles.size:
+            raise ValueError(f"extra_obstacles has {extra.size} cells, geometry says "
+                             f"{geometry.shape}")
+        obstacles = obstacles | extra.reshape(geometry.shape)
+    d2 = capped_squared_distance(obstacles, k, workers=workers, border=1)
     if cfg.unknown_endpoint == "far":
-        d2[1:-1, 1:-1][state == -1] = k * k
+        d2[1:-1, 1:-1][(state == -1) & ~obstacles] = k * k
     return LikelihoodField(
         geometry=geometry,
         d2_padded=d2,

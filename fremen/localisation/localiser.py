@@ -41,6 +41,7 @@ from fremen.localisation.likelihood import (
     LikelihoodField,
     LikelihoodFieldConfig,
     build_likelihood_field,
+    classify_cells,
 )
 from fremen.localisation.mcl import MclConfig, MonteCarloLocaliser, covariance_from_ros
 from fremen.localisation.motion import OdometryMotionConfig
@@ -114,6 +115,14 @@ class LocaliserConfig:
         mcl: the filter (nav2_amcl parameter names, see MclConfig); by default
             :func:`default_mcl`.
         likelihood: how a map becomes a likelihood field.
+        recent_obstacles_s: cells that any map applied within this many seconds
+            before a new map's stamp had occupied also count as obstacles in the new
+            map's likelihood field (0: only the new map's own). A prediction (§III-B)
+            gives a door its most likely state, and the scan may see the other one;
+            across the day's predictions each such cell is occupied in some, so a beam
+            ending on a door that the prediction has open is not scored as a miss.
+            Beams that pass through an open door are not affected: the likelihood
+            field only looks at endpoints.
     """
 
     initial_pose: tuple[float, float, float] | None = None
@@ -126,8 +135,11 @@ class LocaliserConfig:
     field_workers: int = 1
     mcl: MclConfig = field(default_factory=default_mcl)
     likelihood: LikelihoodFieldConfig = field(default_factory=LikelihoodFieldConfig)
+    recent_obstacles_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.recent_obstacles_s) and self.recent_obstacles_s >= 0):
+            raise ValueError("recent_obstacles_s must be finite and >= 0")
         if any(not (math.isfinite(s) and s >= 0) for s in self.initial_std):
             raise ValueError("initial_std must be finite and >= 0")
         if self.max_odom_age_s <= 0 or self.odom_buffer_s <= 0:
@@ -158,11 +170,15 @@ class ScanOutputs(Outputs):
 
 @dataclass(frozen=True, eq=False)
 class PreparedMap:
-    """A map ready to be swapped in; ``field`` is None when it equals the map in use."""
+    """A map ready to be swapped in; ``field`` is None when it equals the map in use.
+    ``occupied`` is the map's own (H, W) obstacle mask and ``t_s`` its stamp, which
+    :meth:`Localiser.on_map` remembers for ``recent_obstacles_s``."""
 
     digest: bytes
     geometry: MapGeometry
     field: LikelihoodField | None
+    t_s: float = math.nan
+    occupied: npt.NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +211,8 @@ class Localiser:
         elif config.global_localisation:
             self._pending_global = True
         self._digest: bytes | None = None
+        # (stamp, geometry, obstacle mask) of the maps applied, newest last.
+        self._recent: list[tuple[float, MapGeometry, npt.NDArray[np.bool_]]] = []
         self._last_pose_t: float | None = None
         self._last_particles_t: float | None = None
         self.maps_applied = 0
@@ -218,18 +236,47 @@ class Localiser:
     def on_odom(self, sample: OdomSample) -> None:
         self.odom.add(sample)
 
-    def prepare_map(self, cells: npt.NDArray[np.int8], geometry: MapGeometry) -> PreparedMap:
+    def prepare_map(self, cells: npt.NDArray[np.int8], geometry: MapGeometry,
+                    t_s: float = math.nan) -> PreparedMap:
         """Build a map's likelihood field, unless it is the map in use. Changes nothing.
+
+        Args:
+            cells: OccupancyGrid values (−1, 0..100) of ``geometry``'s shape.
+            t_s: the map's stamp (Unix s), for ``recent_obstacles_s``; NaN: no stamp,
+                and the maps remembered are not used.
 
         Raises:
             ValueError: if ``cells`` does not match ``geometry``.
         """
         digest = map_digest(cells, geometry)
         if digest == self._digest:
-            return PreparedMap(digest, geometry, None)
+            return PreparedMap(digest, geometry, None, t_s)
+        occupied = classify_cells(np.asarray(cells).reshape(geometry.shape),
+                                  self.config.likelihood) == 1
         fld = build_likelihood_field(cells, geometry, self.config.likelihood,
-                                     self.config.field_workers)
-        return PreparedMap(digest, geometry, fld)
+                                     self.config.field_workers, self._recent_obstacles(geometry, t_s))
+        return PreparedMap(digest, geometry, fld, t_s, occupied)
+
+    def _recent_obstacles(self, geometry: MapGeometry, t_s: float) -> npt.NDArray[np.bool_] | None:
+        """The union of the remembered maps' obstacles within the span before ``t_s``."""
+        span = self.config.recent_obstacles_s
+        if span <= 0 or not math.isfinite(t_s):
+            return None
+        masks = [m for t, g, m in self._recent if g == geometry and t_s - span <= t <= t_s]
+        if not masks:
+            return None
+        return np.logical_or.reduce(masks)
+
+    def _remember(self, prepared: PreparedMap) -> None:
+        span = self.config.recent_obstacles_s
+        if span <= 0 or prepared.occupied is None or not math.isfinite(prepared.t_s):
+            return
+        t = prepared.t_s
+        # A map of another geometry, or stamps that jumped back (a replayed clock),
+        # start the memory afresh.
+        self._recent = [r for r in self._recent
+                        if r[1] == prepared.geometry and t - span <= r[0] <= t]
+        self._recent.append((t, prepared.geometry, prepared.occupied))
 
     def on_map(self, prepared: PreparedMap) -> Outputs:
         """Swap in a prepared map; the particles stay where they are."""
@@ -242,6 +289,7 @@ class Localiser:
         else:
             self._mcl.set_map(prepared.field)
         self._digest = prepared.digest
+        self._remember(prepared)
         self.maps_applied += 1
         mcl = self._mcl
         if self._pending_init is not None:

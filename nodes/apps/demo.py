@@ -12,8 +12,10 @@ that time, which the localiser and the planner use; the mapper builds the patrol
 the localiser's pose; when the robot has docked and stands still, the map server's gate
 judges it against the prediction (§III-C) and the grid integrates it (§IV); the next
 patrol predicts from the updated model. Nothing is fed from the ground truth: the grid is
-seeded with the building's floor plan (walls and fixed furniture, doorways open), and the
-doors, cupboards, chairs and people are learnt from the robot's own patrol maps.
+seeded with the building's plan (walls and fixed furniture, doors and cupboards drawn
+shut, as a plan draws them and as the building stands at night; no chairs, nobody), the
+patrol maps are anchored to the plan's fixed walls, and when the doors, cupboards,
+chairs and people are open, moved or about is learnt from the robot's own patrol maps.
 
 An observer outside the stack (:mod:`nodes.apps.observer`) measures what the stack
 cannot vouch for itself: localisation error against ground truth, the achieved real-time
@@ -136,8 +138,10 @@ def parse_failure(text: str) -> tuple[int, tuple[float, float, float]]:
 
 # ---------------------------------------------------------------------- the stack
 def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
-              laser_port: int) -> dict[str, Any]:
-    """The stack config: every node, sim time, the floor plan as the seed."""
+              laser_port: int, anchor_yaml: Path | None = None) -> dict[str, Any]:
+    """The stack config: every node, sim time, the plan with its doors shut as the seed
+    (``seed_yaml``) and the floor plan's fixed walls as the mapper's anchor
+    (``anchor_yaml``, by default the seed)."""
     out = cfg.out.resolve()
     start_s = parse_time(cfg.start, load_world().utc_offset_s)
     nodes: dict[str, Any] = {
@@ -169,11 +173,11 @@ def stack_doc(cfg: DemoConfig, endpoint: str, seed_yaml: Path, can_port: int,
             "persistence": False,
         },
         "localiser": {"initial_pose": list(load_robot().dock.pose),
-                      "initial_std": [0.05, 0.05, 0.03]},
+                      "initial_std": [0.05, 0.05, 0.03], "recent_obstacles_s": 86400.0},
         # The floor plan is also the structure that never changes: the patrol maps are
         # anchored to its walls (fremen.mapping.patrol).
         "mapper": {"mode": "patrol", "max_usable_range_m": 5.0,
-                   "anchor_map_yaml": str(seed_yaml),
+                   "anchor_map_yaml": str(anchor_yaml or seed_yaml),
                    "pose_faults": {pid: list(k) for pid, k in cfg.inject_failure}},
         "planner": {"ompl_seed": cfg.seed + 1},
         "patrol": {"waypoints": [list(w) for w in WAYPOINTS],
@@ -406,16 +410,20 @@ def gate_calibration(cfg: DemoConfig, obs: StackObserver, world: Any, seed_yaml:
     return roc_figures(roc, GateConfig().max_score)
 
 
-def seed_floor_plan(out: Path) -> Path:
-    """The office's floor plan as a map_server map in ``out``: the grid's seed."""
+def seed_floor_plan(out: Path) -> tuple[Path, Path]:
+    """The office's plan as two map_server maps in ``out``: the grid's seed, with every
+    door and cupboard drawn shut as the building stands at night (``seed_plan.yaml``),
+    and the floor plan with them unknown, whose walls are the mapper's anchor
+    (``floor_plan.yaml``)."""
     world = load_world()
     origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
-    path = out / "floor_plan.yaml"
-    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape),
-                        mapio.MapMeta(resolution_m=RESOLUTION_M,
-                                      origin=(origin[0], origin[1], 0.0), free_thresh=0.196),
-                        path)
-    return path
+    meta = mapio.MapMeta(resolution_m=RESOLUTION_M, origin=(origin[0], origin[1], 0.0),
+                         free_thresh=0.196)
+    seed, anchor = out / "seed_plan.yaml", out / "floor_plan.yaml"
+    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape, leaves_shut=True),
+                        meta, seed)
+    mapio.save_map_yaml(world.floor_plan(RESOLUTION_M, origin, shape), meta, anchor)
+    return seed, anchor
 
 
 def run_demo(cfg: DemoConfig) -> int:
@@ -429,9 +437,9 @@ def run_demo(cfg: DemoConfig) -> int:
     world = load_world()
     utc = world.utc_offset_s
     origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
-    seed_yaml = seed_floor_plan(out)
+    seed_yaml, anchor_yaml = seed_floor_plan(out)
     endpoint = cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
-    doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port())
+    doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port(), anchor_yaml)
     config = out / "demo-stack.yaml"
     atomic_write_bytes(config, yaml.safe_dump(doc, sort_keys=False).encode())
     start_s = parse_time(cfg.start, utc)

@@ -152,7 +152,8 @@ def run_soak(cfg: SoakConfig) -> int:
     shutil.rmtree(out / "office.fremen.hypotheses", ignore_errors=True)
     demo = cfg.demo()
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    doc = stack_doc(demo, endpoint, seed_floor_plan(out), free_tcp_port(), free_tcp_port())
+    seed_yaml, anchor_yaml = seed_floor_plan(out)
+    doc = stack_doc(demo, endpoint, seed_yaml, free_tcp_port(), free_tcp_port(), anchor_yaml)
     doc["nodes"].pop("recorder", None)  # a soak watches the stack, it need not keep it
     config = out / "soak-stack.yaml"
     config.write_text(yaml.safe_dump(doc, sort_keys=False))

@@ -140,9 +140,9 @@ def bench_stack(out: Path, quick: bool = False) -> list[Figure]:
             stale.unlink()
     from nodes.apps.demo import seed_floor_plan
 
-    seed_yaml = seed_floor_plan(out)
+    seed_yaml, anchor_yaml = seed_floor_plan(out)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port())
+    doc = stack_doc(cfg, endpoint, seed_yaml, free_tcp_port(), free_tcp_port(), anchor_yaml)
     doc["nodes"].pop("recorder", None)
     import yaml
 

@@ -221,7 +221,7 @@ def run(seed: int = 0, quick: bool = False, progress: bool = True) -> AnomalyRes
                        on_result=lambda i: bar.step())
     branches = dict(zip(BRANCHES, out, strict=True))
     maps = branches[BRANCHES[0]].maps
-    roc = gate_roc(off.floor_plan, off.start_s - 3600.0, maps, office_mod.RESOLUTION_M,
+    roc = gate_roc(off.seed_plan, off.start_s - 3600.0, maps, office_mod.RESOLUTION_M,
                    off.origin, settings.periods_s, faults=FAULTS)
     gate_cfg = settings.gate
     live = (gate_cfg or GateConfig()).max_score

@@ -46,8 +46,8 @@ def run_in_process(first_start_s: float, n: int, seed: int) -> list[tuple[float,
     off = office_mod.setup()
     start = math.floor(first_start_s / 3600.0) * 3600.0 - 1800.0
     s = demo_settings(off.robot, hours=HOURS, waypoints=DEMO_WAYPOINTS, seed=seed)
-    stack = InProcessStack(off.sim, off.robot, s, start, seed, off.floor_plan, start - 3600.0,
-                           geometry=(off.origin, off.shape))
+    stack = InProcessStack(off.sim, off.robot, s, start, seed, off.seed_plan, start - 3600.0,
+                           geometry=(off.origin, off.shape), anchor=off.floor_plan == 100)
     out = []
     for _ in range(n):
         r = stack.run_patrol()

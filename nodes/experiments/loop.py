@@ -54,7 +54,7 @@ from drivers.sim.raycast import scan as raycast_scan
 from drivers.sim.robot import SimulatedRobot
 from drivers.sim.world import SimConfig, World
 from fremen.gate import GateConfig, IntegrationResult, MapGate
-from fremen.grid import DEFAULT_PERIODS_S, FremenGrid
+from fremen.grid import DAY_S, DEFAULT_PERIODS_S, FremenGrid
 from fremen.localisation.common import LaserScan, MapGeometry
 from fremen.localisation.localiser import Localiser, LocaliserConfig, default_mcl
 from fremen.localisation.stamped import OdomSample
@@ -119,6 +119,7 @@ class StackSettings:
         gate: the map server's gate; None: every patrol map is integrated.
         report_wait_s: the patrol node's wait for the verdict on a map.
         periods_s: Ω of the grid.
+        persistence: the grid's eq. (2) blend (the map server's ``persistence``).
     """
 
     waypoints: tuple[Pose, ...] = DEMO_WAYPOINTS
@@ -131,6 +132,7 @@ class StackSettings:
     gate: GateConfig | None = field(default_factory=GateConfig)
     report_wait_s: float = 120.0
     periods_s: tuple[float, ...] = DEFAULT_PERIODS_S
+    persistence: bool = True
 
 
 def demo_settings(robot: RobotDescription, hours: tuple[float, ...] = (10.0, 15.0),
@@ -146,9 +148,11 @@ def demo_settings(robot: RobotDescription, hours: tuple[float, ...] = (10.0, 15.
         waypoints=waypoints,
         hours=tuple(sorted(hours)),
         localiser=LocaliserConfig(initial_pose=robot.dock.pose,
-                                  initial_std=(0.05, 0.05, 0.03), mcl=mcl),
+                                  initial_std=(0.05, 0.05, 0.03), mcl=mcl,
+                                  recent_obstacles_s=DAY_S),
         mapper=PatrolMapperConfig(mode="patrol", max_usable_range_m=5.0),
         planner=planner,
+        persistence=False,
     )
 
 
@@ -211,6 +215,7 @@ class InProcessStack:
         seed_t_s: float,
         map_source: MapSource | None = None,
         geometry: tuple[tuple[float, float], tuple[int, int]] | None = None,
+        anchor: npt.NDArray[np.bool_] | None = None,
     ) -> None:
         self.settings = settings
         self.robot = robot
@@ -227,12 +232,14 @@ class InProcessStack:
         origin, shape = geometry or self.world.grid_geometry(RESOLUTION_M, margin_m=1.0)
         self.geometry = MapGeometry(shape, RESOLUTION_M, (origin[0], origin[1], 0.0))
         self.grid = FremenGrid(shape, RESOLUTION_M, (origin[0], origin[1], 0.0),
-                               settings.periods_s)
+                               settings.periods_s, persistence=settings.persistence)
         self.grid.integrate(seed_map, seed_t_s)
         self.gate = MapGate(self.grid, settings.gate) if settings.gate is not None else None
         self.map_source = map_source
         self.localiser = Localiser(settings.localiser, np.random.default_rng(mcl_seed))
         self.mapper = PatrolMapper(settings.mapper)
+        if anchor is not None:
+            self.mapper.set_anchor(anchor, self.geometry)
         if settings.planner.ompl_seed is not None:
             seed_ompl(settings.planner.ompl_seed)
         model = RobotModel.of(robot.footprint, robot.limits)
@@ -276,7 +283,7 @@ class InProcessStack:
             cells = self.map_source(t_s) if self.map_source is not None else self.prediction(t_s)
         self.map_t_s = t_s
         geo = self.geometry
-        self.localiser.on_map(self.localiser.prepare_map(cells, geo))
+        self.localiser.on_map(self.localiser.prepare_map(cells, geo, t_s))
         self.mapper.on_map_geometry(geo)
         prepared = self.intake.prepare(cells, geo.resolution_m, geo.origin)
         if prepared is not None:

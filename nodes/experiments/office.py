@@ -85,6 +85,7 @@ class Office:
     origin: tuple[float, float]
     shape: tuple[int, int]
     floor_plan: npt.NDArray[np.int8]
+    seed_plan: npt.NDArray[np.int8]
 
     @property
     def world(self) -> World:
@@ -107,11 +108,13 @@ class Office:
 
     def stack(self, settings: StackSettings, start_s: float, seed: int,
               map_source: MapSource | None = None) -> InProcessStack:
-        """An in-process stack on the dock at ``start_s``, its grid seeded with the floor
-        plan an hour before the office's start."""
-        return InProcessStack(self.sim, self.robot, settings, start_s, seed, self.floor_plan,
+        """An in-process stack on the dock at ``start_s``, as ``fremen-nav demo`` runs it:
+        its grid seeded with the plan with the doors shut an hour before the office's
+        start, the patrol maps anchored to the floor plan's walls."""
+        return InProcessStack(self.sim, self.robot, settings, start_s, seed, self.seed_plan,
                               self.start_s - 3600.0, map_source,
-                              geometry=(self.origin, self.shape))
+                              geometry=(self.origin, self.shape),
+                              anchor=self.floor_plan == 100)
 
 
 def setup() -> Office:
@@ -119,7 +122,8 @@ def setup() -> Office:
     world = sim.world
     origin, shape = world.grid_geometry(RESOLUTION_M, margin_m=1.0)
     return Office(sim, load_robot(), origin, shape,
-                  world.floor_plan(RESOLUTION_M, origin, shape))
+                  world.floor_plan(RESOLUTION_M, origin, shape),
+                  world.floor_plan(RESOLUTION_M, origin, shape, leaves_shut=True))
 
 
 def train(stack: InProcessStack, days: float,
@@ -176,7 +180,7 @@ def patrol_at(off: Office, settings: StackSettings, grid: FremenGrid, t_s: float
 def static_map(off: Office, settings: StackSettings, grid: FremenGrid, seed: int,
                after_s: float) -> tuple[float, npt.NDArray[np.int8]]:
     """The *static* map: one patrol on the first :func:`quiet_night` after ``after_s``,
-    its map integrated into a fresh grid seeded with the floor plan, predicted at order 0
+    its map integrated into a fresh grid seeded with the plan, predicted at order 0
     (the world as a map built once, at night, shows it). Kept for the process."""
     key = (seed, after_s, repr(settings))
     if key not in _STATIC:
@@ -186,7 +190,7 @@ def static_map(off: Office, settings: StackSettings, grid: FremenGrid, seed: int
             raise RuntimeError("the night patrol made no map")
         g = FremenGrid(off.shape, RESOLUTION_M, (off.origin[0], off.origin[1], 0.0),
                        settings.periods_s)
-        g.integrate(off.floor_plan, off.start_s - 3600.0)
+        g.integrate(off.seed_plan, off.start_s - 3600.0)
         g.integrate(run.patrol_map.cells, night)
         _STATIC[key] = (night, occupancy_cells(g.predict(night, order=0)))
     return _STATIC[key]

@@ -123,3 +123,18 @@ def test_a_shift_along_a_corridor_is_caught_by_registration() -> None:
         if caught:
             # The structure shares barely move; the registration finds the shift back.
             assert r.unexplained < 0.2 and abs(r.offset_m[0] + 0.05 * cells) < 1e-9
+
+
+def test_doors_shut_where_the_model_has_them_mostly_open_do_not_hide_a_shift() -> None:
+    # The evening: every door shut, flush with its wall, where the model has them open
+    # on most patrols (p 0.3). Only the corridor's west end places it along its length.
+    open_ = corridor()
+    open_[15:46, 20] = 100
+    shut = open_.copy()
+    shut[15, 20:420] = 100
+    pred = np.where(open_ >= 0, open_ / 100.0, np.nan)
+    pred[15, 20:420] = np.where(open_[15, 20:420] == 0, 0.3, pred[15, 20:420])
+    assert score_patrol_map(shut, pred).score == 0.0
+    for cells in (6, 10, 20):
+        r = score_patrol_map(shifted(shut, 0, cells), pred)
+        assert r.registration > 0.3 and abs(r.offset_m[0] + 0.05 * cells) < 1e-9, (cells, r)

@@ -69,7 +69,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             "driver": {"can": {"interface": "socketcand", "port": can_port},
                        "laser": {"port": laser_port, "range_max_m": 10.0, "skip": 3}},
             "map_server": {"grid_path": str(tmp / "office.fremen"),
-                           "seed_map_yaml": str(seed_floor_plan(tmp)),
+                           "seed_map_yaml": str(seed_floor_plan(tmp)[0]),
                            "seed_time": "2016-03-09T09:00:00", "publish_period_s": 0.0},
             "localiser": {"initial_pose": list(START), "particles_period_s": -1.0},
             "mapper": {"mode": "patrol"},

@@ -182,3 +182,22 @@ def test_world_rasterise(world: World) -> None:
     # The raster is the segments' raster over the in-building background.
     raw = rasterise_segments(world.segments_at(t), 0.1, origin, shape)
     np.testing.assert_array_equal(grid == OCCUPIED, raw == OCCUPIED)
+
+
+def test_floor_plan_leaves_unknown_or_drawn_shut(world: World) -> None:
+    origin, shape = world.grid_geometry(0.1, margin_m=0.5)
+    plan = world.floor_plan(0.1, origin, shape)
+    shut = world.floor_plan(0.1, origin, shape, leaves_shut=True)
+
+    def cell(grid: np.ndarray, x: float, y: float) -> int:
+        return int(grid[int((y - origin[1]) / 0.1), int((x - origin[0]) / 0.1)])
+
+    # office_a's doorway (x 7-8 on the corridor's south wall) and cupboard_1's front.
+    for x, y in ((7.55, 9.0), (12.55, 10.5)):
+        assert cell(plan, x, y) == UNKNOWN and cell(shut, x, y) == OCCUPIED
+    # office_a's leaf swung open (x 7, y 8-9) stays unknown: the plan cannot say.
+    assert cell(plan, 7.05, 8.45) == UNKNOWN == cell(shut, 7.05, 8.45)
+    # Everything else is the same plan.
+    differ = plan != shut
+    assert np.all(plan[differ] == UNKNOWN) and np.all(shut[differ] == OCCUPIED)
+    assert cell(shut, 5.0, 9.75) == 0 and cell(shut, 5.05, 9.0) == OCCUPIED

@@ -6,6 +6,7 @@ import logging
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -166,3 +167,56 @@ def test_particles_follow_corrections() -> None:
     _odom(core, 1.1, START)
     assert core.on_scan(SCAN, 1.1).particles is None  # no correction, no particles
     assert (core.scans_processed, core.corrections) == (2, 1)
+
+
+def _door_maps() -> tuple[np.ndarray, np.ndarray]:
+    """The room with a door leaf at (row 75, cols 60-80) shut, and the same room with it open."""
+    shut = GRID.copy()
+    shut[75, 60:80] = 100
+    return shut, GRID.copy()
+
+
+def _field_at_door(core: Localiser) -> np.ndarray:
+    assert core.mcl is not None
+    return core.mcl.field.d2_cells[75, 60:80]
+
+
+def test_recent_maps_obstacles_stay_in_the_field_but_not_in_its_free_space() -> None:
+    shut, open_ = _door_maps()
+    core = _core(initial_pose=tuple(START), recent_obstacles_s=3600.0)
+    core.on_map(core.prepare_map(shut, GEO, 1000.0))
+    core.on_map(core.prepare_map(open_, GEO, 2000.0))
+    assert core.maps_applied == 2
+    # A beam ending on the shut leaf scores as a hit, though this map has the door open.
+    assert np.all(_field_at_door(core) == 0)
+    assert core.mcl is not None and np.all(core.mcl.field.state[75, 60:80] == 0)
+
+    forgetful = _core(initial_pose=tuple(START))
+    forgetful.on_map(forgetful.prepare_map(shut, GEO, 1000.0))
+    forgetful.on_map(forgetful.prepare_map(open_, GEO, 2000.0))
+    assert np.all(_field_at_door(forgetful) > 0)
+
+
+def test_maps_older_than_the_span_unstamped_or_of_another_geometry_are_forgotten() -> None:
+    shut, open_ = _door_maps()
+    core = _core(initial_pose=tuple(START), recent_obstacles_s=3600.0)
+    core.on_map(core.prepare_map(shut, GEO, 1000.0))
+    core.on_map(core.prepare_map(open_, GEO, 1000.0 + 3601.0))
+    assert np.all(_field_at_door(core) > 0)
+
+    unstamped = _core(initial_pose=tuple(START), recent_obstacles_s=3600.0)
+    unstamped.on_map(unstamped.prepare_map(shut, GEO, 1000.0))
+    unstamped.on_map(unstamped.prepare_map(open_, GEO))
+    assert np.all(_field_at_door(unstamped) > 0)
+
+    moved = _core(initial_pose=tuple(START), recent_obstacles_s=3600.0)
+    other = type(GEO)(GEO.shape, GEO.resolution_m, (GEO.origin[0] + 1.0, GEO.origin[1], 0.0))
+    moved.on_map(moved.prepare_map(shut, other, 1000.0))
+    moved.on_map(moved.prepare_map(open_, GEO, 1500.0))
+    assert np.all(_field_at_door(moved) > 0)
+
+
+@pytest.mark.parametrize("bad", [-1.0, math.nan, math.inf])
+def test_recent_obstacles_span_must_be_finite_and_not_negative(bad: float) -> None:
+    with pytest.raises(ValueError, match="recent_obstacles_s"):
+        LocaliserConfig(recent_obstacles_s=bad)

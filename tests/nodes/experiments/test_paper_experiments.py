@@ -167,6 +167,8 @@ def test_the_in_process_stack_has_the_demos_settings(tmp_path: Path) -> None:
     assert doc["patrol"]["report_wait_s"] == s.report_wait_s
     assert tuple(doc["localiser"]["initial_pose"]) == s.localiser.initial_pose
     assert tuple(doc["localiser"]["initial_std"]) == s.localiser.initial_std
+    assert doc["localiser"]["recent_obstacles_s"] == s.localiser.recent_obstacles_s > 0
+    assert doc["map_server"]["persistence"] is s.persistence is False
     assert s.localiser.mcl.motion == load_robot().odometry  # the node's, from the robot
     assert doc["mapper"]["mode"] == s.mapper.mode
     assert doc["mapper"]["max_usable_range_m"] == s.mapper.max_usable_range_m
