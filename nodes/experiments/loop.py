@@ -46,7 +46,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from drivers.scitos_can import ScitosCodec, VelocityCommand
+from drivers.scitos_can import EmergencyStopReset, ScitosCodec, VelocityCommand
 from drivers.sim.base_device import SimulatedBase
 from drivers.sim.physics import at_dock
 from drivers.sim.raycast import LaserConfig, Pose2D
@@ -79,6 +79,9 @@ __all__ = [
 
 Pose = tuple[float, float, float]
 Cells = npt.NDArray[np.int8]
+#: The demo's driver resets a bump after 5 s of wall time (``bumper_reset_after_s``),
+#: a minute of its sim time at 12x.
+BUMPER_RESET_AFTER_S = 60.0
 #: What the localiser and the planner are given at a patrol's start (Unix s -> cells).
 MapSource = Callable[[float], Cells]
 
@@ -258,6 +261,7 @@ class InProcessStack:
         self._served_patrol: int | None = None
         self._k = 0
         self._cmd_seq = 0
+        self._bumped_since: float | None = None
         self._mapping = False
         self.map_t_s: float | None = None
         self.results: list[tuple[PatrolMap, IntegrationResult]] = []
@@ -310,6 +314,21 @@ class InProcessStack:
         can_id, data = self._codec.encode(VelocityCommand(v, w, self._cmd_seq))
         self.sim.base.handle_frame(can_id, data)
 
+    def _reset_bump(self, t: float) -> None:
+        """The driver's ``bumper_reset_after_s``: a bump that has lasted
+        :data:`BUMPER_RESET_AFTER_S` (the e-stop button released) gets the base's reset,
+        again every such period while it stays. Without it a person walking into the
+        robot would stop it for good."""
+        s = self.sim.base.state
+        if not s.bumper or self.sim.base.estop_button:
+            self._bumped_since = None
+            return
+        if self._bumped_since is None:
+            self._bumped_since = t
+        elif t - self._bumped_since >= BUMPER_RESET_AFTER_S:
+            self._bumped_since = t
+            self.sim.base.handle_frame(*self._codec.encode(EmergencyStopReset(True)))
+
     def _odom_sample(self) -> OdomSample:
         s = self.sim.base.state
         return OdomSample(s.t_s, np.array([s.odom.x_m, s.odom.y_m, s.odom.yaw_rad]),
@@ -355,6 +374,7 @@ class InProcessStack:
                     observe(t, est, base.state.pose)
             self.mapper.on_scan(ls, t)
             self._scan = (t, ps)
+            self._reset_bump(t)
             self._control(t)
         if self._k % MAPPER_TICK_STEPS == 0:
             done = self.mapper.tick()

@@ -174,3 +174,27 @@ def test_the_in_process_stack_has_the_demos_settings(tmp_path: Path) -> None:
     assert doc["mapper"]["max_usable_range_m"] == s.mapper.max_usable_range_m
     assert doc["planner"]["ompl_seed"] == s.planner.ompl_seed
     assert doc["driver"]["laser"]["range_max_m"] == s.laser_range_m
+
+
+def test_the_in_process_stack_resets_a_bump_as_the_demos_driver_does() -> None:
+    from dataclasses import replace
+
+    from nodes.experiments.loop import BUMPER_RESET_AFTER_S, demo_settings
+
+    off = office.setup()
+    stack = off.stack(demo_settings(off.robot, seed=0), off.start_s, 0)
+    base = stack.sim.base
+    base.state = replace(base.state, bumper=True)
+    t0 = stack.t_s
+    while stack.t_s - t0 < BUMPER_RESET_AFTER_S - 1.0:
+        stack.step()
+    assert base.state.bumper  # latched until the reset is due
+    while stack.t_s - t0 < BUMPER_RESET_AFTER_S + 1.0:
+        stack.step()
+    assert not base.state.bumper
+    base.press_estop_button(True)
+    base.state = replace(base.state, bumper=True)
+    t1 = stack.t_s
+    while stack.t_s - t1 < BUMPER_RESET_AFTER_S + 1.0:
+        stack.step()
+    assert base.state.bumper  # the red button pressed: a person must reset
