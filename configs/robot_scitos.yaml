@@ -56,6 +56,7 @@ nodes:
   localiser:
     implementation: mcl             # the only one for a real robot (ground_truth: sim only)
     initial_pose: [0.55, 9.75, 0.0] # FILL IN: on the dock (the robot starts there)
+    recent_obstacles_s: 86400.0     # the day's predicted obstacles stay in the field
 
   mapper:
     mode: patrol

@@ -33,6 +33,7 @@ nodes:
 
   localiser:
     initial_pose: [0.55, 9.75, 0.0]     # on the dock
+    recent_obstacles_s: 86400.0         # the day's predicted obstacles stay in the field
 
   mapper:
     mode: patrol

@@ -20,6 +20,8 @@ All randomness comes from the generator given to the constructor.
   map, and it touches no filter state, so a shell may run it on a worker thread);
   :meth:`Localiser.on_map` swaps it in and keeps the particles. A map whose cells and
   geometry equal those in use is not rebuilt (the map server republishes its prediction).
+  With ``recent_obstacles_s``, the field of a new map also counts as obstacles the cells
+  that the maps applied within that span before it had occupied.
 
 Frames: poses are base_link (x_m, y_m, yaw_rad) in the ``map`` frame; odometry is
 base_link in ``odom``. :meth:`Localiser.on_odom` only touches a thread-safe buffer and
@@ -251,8 +253,10 @@ class Localiser:
         digest = map_digest(cells, geometry)
         if digest == self._digest:
             return PreparedMap(digest, geometry, None, t_s)
-        occupied = classify_cells(np.asarray(cells).reshape(geometry.shape),
-                                  self.config.likelihood) == 1
+        occupied = None
+        if self.config.recent_obstacles_s > 0:
+            occupied = classify_cells(np.asarray(cells).reshape(geometry.shape),
+                                      self.config.likelihood) == 1
         fld = build_likelihood_field(cells, geometry, self.config.likelihood,
                                      self.config.field_workers, self._recent_obstacles(geometry, t_s))
         return PreparedMap(digest, geometry, fld, t_s, occupied)
