@@ -307,7 +307,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.what == "livecheck":
         from nodes.experiments import livecheck
 
-        return livecheck.main(args.json, seed=args.seed)
+        return livecheck.main(args.json, seed=args.seed, rtf=args.rtf)
     return 2
 
 
@@ -523,9 +523,11 @@ def build_parser() -> argparse.ArgumentParser:
     _experiment_options(ano, "8 patrols, failure at 3, change at 5 (<= 60 s)")
     ano.set_defaults(func=cmd_experiment)
     live = exps.add_parser("livecheck", help="the in-process stack of the experiments "
-                           "against the live one (fremen-nav demo, one day, one patrol)")
+                           "against the live one (fremen-nav demo, one day)")
     live.add_argument("--json", default=None)
     live.add_argument("--seed", type=int, default=0)
+    live.add_argument("--rtf", type=float, default=4.0,
+                      help="the live demo's real-time factor (default 4)")
     live.set_defaults(func=cmd_experiment)
     simloc = exps.add_parser("sim-localisation", help="localiser and patrol-mapper accuracy "
                              "in the simulated office (tracking, global, kidnapping, patrol map)")
