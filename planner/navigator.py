@@ -348,7 +348,7 @@ class Navigator:
             self.progress.reset(pose, now_s)
         self._blocked_since = None
         if self._straight is not None:
-            self._straight.started_s += held_s
+            self._straight.held_until(now_s)
 
     def _start_following(self, plan: Plan, pose: Pose2D, now_s: float) -> None:
         self.plan = plan

@@ -49,6 +49,10 @@ class StraightMoveConfig:
         clearance_m: moving forward, an obstacle in the swept corridor nearer than this
             beyond the robot's radius stops the robot.
         timeout_s: the move fails (``stuck``) if not done in this long.
+        max_step_s: the timeout counts at most this much time per control step. A longer
+            gap between two steps is a clock jump, not time spent driving: the
+            simulator's warp while docked, with the goal sent on the new clock before
+            the controller's clock has caught up.
         slow_down_m: within this of the goal the speed falls linearly to a third.
         seat_m: after the charger first reports contact, the robot goes on this far
             (slowly) to seat itself, rather than stop on the contacts' very edge.
@@ -65,13 +69,15 @@ class StraightMoveConfig:
     max_lateral_error_m: float = 0.3
     clearance_m: float = 0.05
     timeout_s: float = 30.0
+    max_step_s: float = 1.0
     slow_down_m: float = 0.2
     seat_m: float = 0.04
     contact_search_m: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "yaw_rate_radps", "position_tolerance_m",
-                     "yaw_tolerance_rad", "heading_gain", "max_lateral_error_m", "timeout_s"):
+                     "yaw_tolerance_rad", "heading_gain", "max_lateral_error_m", "timeout_s",
+                     "max_step_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
         if min(self.lateral_gain, self.clearance_m, self.slow_down_m, self.seat_m,
@@ -124,6 +130,8 @@ class StraightMove:
         self.goal = goal
         self.radius_m = robot_radius_m
         self.started_s = now_s
+        self._last_step_s = now_s
+        self.elapsed_s = 0.0  # time spent on the move, clock jumps excluded
         self._started_docked: bool | None = None
         self._contact_at: Pose2D | None = None
         dx, dy = goal[0] - start[0], goal[1] - start[1]
@@ -132,6 +140,11 @@ class StraightMove:
         # Reverse when facing away from the goal saves a half turn on the spot.
         self.reverse = abs(_wrap(self.line_yaw - start[2])) > math.pi / 2
         self.phase = _Phase.TURN if self.length_m <= config.position_tolerance_m else _Phase.ALIGN
+
+    def held_until(self, now_s: float) -> None:
+        """The robot was held still from outside until ``now_s``: the time since the
+        last step does not count towards the move's time limit."""
+        self._last_step_s = max(self._last_step_s, now_s)
 
     def _seeks_contact(self, docked: bool | None) -> bool:
         return (self.onto_charger and docked is False and self._started_docked is False
@@ -168,6 +181,8 @@ class StraightMove:
         cfg = self.config
         if self.phase is _Phase.DONE:
             return StraightStep(0.0, 0.0, done=True)
+        self.elapsed_s += min(max(now_s - self._last_step_s, 0.0), cfg.max_step_s)
+        self._last_step_s = now_s
         if self._started_docked is None and docked is not None:
             self._started_docked = docked
         if docked and self._started_docked is False and self._contact_at is None:
@@ -182,7 +197,7 @@ class StraightMove:
             speed = cfg.speed_mps / 3.0
             return StraightStep(-speed if self.reverse else speed, 0.0,
                                 message="seating on the charger")
-        if now_s - self.started_s > cfg.timeout_s:
+        if self.elapsed_s > cfg.timeout_s:
             return StraightStep(0.0, 0.0, failure="stuck",
                                 message=f"straight move not done in {cfg.timeout_s:.0f} s")
         if self.phase is _Phase.ALIGN:

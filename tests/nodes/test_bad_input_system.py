@@ -173,7 +173,11 @@ def test_bad_input_is_counted_and_no_node_dies(stack: Stack, topic: keys.Topic) 
         except messages.MessageError:
             continue
     for payload, encoding in sends:
-        probe.session.put(key, payload, encoding=encoding)
+        # Blocking, not Zenoh's default of dropping under congestion: a burst of 1 MB
+        # payloads on a key the driver also streams could otherwise be dropped in
+        # transit on a loaded machine, before any node could count it.
+        probe.session.put(key, payload, encoding=encoding,
+                          congestion_control=zenoh.CongestionControl.BLOCK)
 
     def counted() -> bool:
         return all(stack.drops(n, key)[r] - before[n][r] >= k

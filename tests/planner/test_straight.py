@@ -139,3 +139,29 @@ def test_a_straight_move_elsewhere_arrives_without_contacts() -> None:
     # the estimate ends the move, contacts or not.
     x, trace = _dock_with_contact_at(-10.0, onto_charger=False)
     assert trace[-1].done and abs(x - 0.55) <= CFG.position_tolerance_m + 0.01
+
+
+def test_a_clock_jump_between_steps_is_not_time_spent_driving() -> None:
+    # The demo warps the sim clock while docked; the undock goal can reach the controller
+    # on the new clock while its own clock still reads the old one (seen in CI: the
+    # undock failed "stuck" 50 ms after the goal, and the patrol never left the dock).
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (0.6, 0.0, 0.0), 0.35, 1000.0)
+    first = move.step((0.0, 0.0, 0.0), 1000.0 + 10_657.0)
+    assert not first.failure and first.v_mps > 0.0
+    assert move.elapsed_s <= CFG.max_step_s
+    # A clock that steps back counts nothing either.
+    assert not move.step((0.0, 0.0, 0.0), 900.0).failure
+    # Time actually spent still counts: it times out after timeout_s of steps.
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (0.6, 0.0, 0.0), 0.35, 0.0)
+    end, trace, t = drive(move, (0.0, 0.0, 0.0), _wall_ahead(0.5))
+    assert trace[-1].failure == "stuck" and t >= CFG.timeout_s - DT
+
+
+def test_a_hold_does_not_count_towards_the_time_limit() -> None:
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (0.6, 0.0, 0.0), 0.35, 0.0)
+    move.step((0.0, 0.0, 0.0), 0.0, _wall_ahead(0.5))
+    move.held_until(25.0)
+    # 29.4 s of steps after a 25 s hold: under the 30 s limit only if the hold is
+    # excluded (the clock-jump clamp alone would count a second of it).
+    for k in range(1, 295):
+        assert not move.step((0.0, 0.0, 0.0), 25.0 + 0.1 * k, _wall_ahead(0.5)).failure
