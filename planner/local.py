@@ -151,17 +151,26 @@ class GoalChecker:
 
 class ProgressMonitor:
     """Stuck when the robot has not moved ``required_movement_m`` from a reference pose
-    for ``time_allowance_s`` seconds. Time is given by the caller (seconds, any epoch)."""
+    for ``time_allowance_s`` seconds. Time is given by the caller (seconds, any epoch).
 
-    def __init__(self, required_movement_m: float = 0.3, time_allowance_s: float = 10.0) -> None:
+    Each update counts at most ``max_step_s`` of the time since the previous one: a longer
+    gap is the control loop stalled (a slow plan, which at a simulator's real-time factor
+    of 12 takes a second of wall and 12 s of sim time; a clock jump), not the robot
+    failing to move."""
+
+    def __init__(self, required_movement_m: float = 0.3, time_allowance_s: float = 10.0,
+                 max_step_s: float = 1.0) -> None:
         self.required_movement_m = required_movement_m
         self.time_allowance_s = time_allowance_s
+        self.max_step_s = max_step_s
         self._ref: Pose2D | None = None
-        self._ref_t = 0.0
+        self._last_t = 0.0
+        self._still_s = 0.0
 
     def reset(self, pose: Pose2D, now_s: float) -> None:
         self._ref = pose
-        self._ref_t = now_s
+        self._last_t = now_s
+        self._still_s = 0.0
 
     def update(self, pose: Pose2D, now_s: float) -> bool:
         """Feed the current pose; returns True when stuck. Non-finite poses are ignored."""
@@ -173,7 +182,9 @@ class ProgressMonitor:
         if math.hypot(pose[0] - self._ref[0], pose[1] - self._ref[1]) >= self.required_movement_m:
             self.reset(pose, now_s)
             return False
-        return now_s - self._ref_t > self.time_allowance_s
+        self._still_s += min(max(now_s - self._last_t, 0.0), self.max_step_s)
+        self._last_t = now_s
+        return self._still_s > self.time_allowance_s
 
 
 class DwaController:

@@ -98,6 +98,10 @@ class NavigatorConfig:
             has not moved this far (m) for this long (s).
         blocked_timeout_s: stuck when the controller finds no admissible trajectory
             this long (s).
+        max_step_s: the stuck and blocked clocks count at most this much (s) per control
+            step. A longer gap is the loop stalled, not the robot: a plan that takes the
+            global planner's second of wall time is 12 s of sim time at the demo's
+            real-time factor, more than the progress allowance.
         backup_lookahead_m: a backing-up recovery stops when this far behind is lethal.
         straight: how a straight goal (onto or off the charger) drives.
         robot_radius_m: the base's radius, for the straight move's clearance check.
@@ -111,6 +115,7 @@ class NavigatorConfig:
     progress_required_movement_m: float = 0.3
     progress_time_allowance_s: float = 10.0
     blocked_timeout_s: float = 2.0
+    max_step_s: float = 1.0
     backup_lookahead_m: float = 0.1
     straight: StraightMoveConfig = field(default_factory=StraightMoveConfig)
     robot_radius_m: float = 0.35
@@ -118,8 +123,10 @@ class NavigatorConfig:
     dock_tolerance_m: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0:
-            raise ValueError("progress_time_allowance_s and blocked_timeout_s must be > 0")
+        if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0 or \
+                not self.max_step_s > 0:
+            raise ValueError("progress_time_allowance_s, blocked_timeout_s and max_step_s "
+                             "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -176,7 +183,7 @@ class Navigator:
         self.recoveries = dict(recoveries)
         self.recovery = RecoveryManager(cfg.recovery)
         self.progress = ProgressMonitor(
-            cfg.progress_required_movement_m, cfg.progress_time_allowance_s
+            cfg.progress_required_movement_m, cfg.progress_time_allowance_s, cfg.max_step_s
         )
         self.state = NavState.IDLE
         self.goal_id = ""
@@ -191,7 +198,8 @@ class Navigator:
         self._in_recovery = False
         self._last_failure: NavFailure | None = None
         self._behaviour: Recovery | None = None
-        self._blocked_since: float | None = None
+        self._blocked_last_s: float | None = None  # the last blocked step, None: not blocked
+        self._blocked_s = 0.0  # how long blocked, at most max_step_s per step
         self._recovered_at: Pose2D | None = None
         self._goal_seq = 0
         self._straight_goal = False
@@ -232,7 +240,7 @@ class Navigator:
         self._in_recovery = False
         self._last_failure = None
         self._behaviour = None
-        self._blocked_since = None
+        self._blocked_last_s = None
         self._recovered_at = None
         self._straight_goal = straight
         self._straight = None
@@ -346,7 +354,7 @@ class Navigator:
         clocks restart and a straight move's time limit is extended by the hold."""
         if pose is not None:
             self.progress.reset(pose, now_s)
-        self._blocked_since = None
+        self._blocked_last_s = None
         if self._straight is not None:
             self._straight.held_until(now_s)
 
@@ -355,7 +363,7 @@ class Navigator:
         self.state = NavState.FOLLOWING
         self.message = f"following a {plan.length_m:.1f} m plan ({plan.planner})"
         self.progress.reset(pose, now_s)
-        self._blocked_since = None
+        self._blocked_last_s = None
 
     def _fail(self, failure: NavFailure) -> tuple[float, float, Plan | None]:
         self.state = NavState.FAILED
@@ -390,18 +398,23 @@ class Navigator:
             self.message = "goal reached"
             return 0.0, 0.0, new_plan
         if out.turning_in_place:
-            self._blocked_since = None
+            self._blocked_last_s = None
             self.progress.update(pose, inp.now_s)
             return out.v_mps, out.w_radps, new_plan
         if out.blocked:
-            if self._blocked_since is None:
-                self._blocked_since = inp.now_s
+            if self._blocked_last_s is None:
+                self._blocked_last_s = inp.now_s
+                self._blocked_s = 0.0
+            else:
+                self._blocked_s += min(max(inp.now_s - self._blocked_last_s, 0.0),
+                                       self.config.max_step_s)
+                self._blocked_last_s = inp.now_s
         else:
-            self._blocked_since = None
+            self._blocked_last_s = None
         stuck = self.progress.update(pose, inp.now_s)
         blocked = (
-            self._blocked_since is not None
-            and inp.now_s - self._blocked_since >= self.config.blocked_timeout_s
+            self._blocked_last_s is not None
+            and self._blocked_s >= self.config.blocked_timeout_s
         )
         if stuck or blocked:
             self.message = "blocked by an obstacle in the scan" if blocked else "no progress"
@@ -430,7 +443,7 @@ class Navigator:
         action = self.recovery.next_action()
         self._in_recovery = True
         self._recovered_at = pose
-        self._blocked_since = None
+        self._blocked_last_s = None
         if action is RecoveryAction.GIVE_UP:
             return self._fail(self._last_failure or NavFailure.STUCK)
         self.state = NavState.RECOVERING

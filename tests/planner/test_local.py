@@ -117,11 +117,13 @@ def test_goal_checker_and_progress_monitor() -> None:
     assert gc.reached((0.0, 0.0, math.pi - 0.01), (0.0, 0.0, -math.pi + 0.01))
     pm = ProgressMonitor(required_movement_m=0.3, time_allowance_s=5.0)
     assert not pm.update((0.0, 0.0, 0.0), 100.0)
-    assert not pm.update((0.1, 0.0, 0.0), 104.0)
+    # Control steps every 0.5 s, creeping 0.1 m in 4 s: not enough.
+    assert not any(pm.update((0.0125 * k, 0.0, 0.0), 100.0 + 0.5 * k) for k in range(1, 9))
+    assert not pm.update((0.1, 0.0, 0.0), 104.5)
     assert pm.update((0.2, 0.0, 0.0), 105.5)
     assert not pm.update((0.5, 0.0, 0.0), 106.0)  # moved: reference reset
-    assert not pm.update((math.nan, 0.0, 0.0), 200.0)  # bad pose ignored
-    assert pm.update((0.5, 0.0, 0.0), 200.0)
+    assert not pm.update((math.nan, 0.0, 0.0), 106.5)  # bad pose ignored
+    assert any(pm.update((0.5, 0.0, 0.0), 106.5 + 0.5 * k) for k in range(1, 12))
 
 
 def test_inside_the_safety_margin_it_can_still_turn_towards_the_plan() -> None:
@@ -178,3 +180,20 @@ def test_blocked_facing_away_from_the_path_turns_towards_it_on_the_spot() -> Non
     assert ahead.blocked and not ahead.turning_in_place
     moving = ctrl.compute((0.0, 0.0, 0.0), (0.2, 0.0), behind, wall)
     assert not moving.turning_in_place
+
+
+def test_a_stalled_control_loop_is_not_a_robot_without_progress() -> None:
+    # A plan that takes a second of wall time is 12 s of sim time at a real-time factor
+    # of 12: the first step after it must not find the robot stuck.
+    mon = ProgressMonitor(required_movement_m=0.3, time_allowance_s=10.0, max_step_s=1.0)
+    mon.reset((0.0, 0.0, 0.0), 100.0)
+    assert not mon.update((0.0, 0.0, 0.0), 112.7)
+    # Standing still through steps that do come on time still runs the clock out.
+    t = 112.7
+    stuck = False
+    for _ in range(200):
+        t += 0.1
+        stuck = mon.update((0.0, 0.0, 0.0), t)
+        if stuck:
+            break
+    assert stuck and 112.7 + 8.9 <= t <= 112.7 + 10.1

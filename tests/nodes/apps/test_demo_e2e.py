@@ -18,12 +18,13 @@ where a one-day run cannot reach them, as noted:
 * recoveries: ≤ 3 a patrol on average and ≤ 8 in any (a navigator gives up a goal
   after 8), rather than ≤ 3 in every patrol: the injected patrol's map is built off the
   pose, and a busy machine's reaction times add a few. One patrol of the run is exempt
-  from both and held to ≤ 32 (8 for each of its four waypoints): a known defect (20
-  recoveries in this test's 15:00 patrol in one run, 31 in a 15:00 patrol of the
-  seven-day test in another) leaves the robot at office_a's waypoint with no admissible trajectory although its laser sees
-  nothing within 2.5 m; it gives up on the remaining waypoints one by one and goes
-  home. Until it is found, the bound catches a second such patrol, or a robot that
-  never gives up, but not the first;
+  from both and held to ≤ 32 (8 for each of its four waypoints), for a known defect
+  of the 15:00 patrol (20 and 13 recoveries in two runs, 31 in a 15:00 patrol of the
+  seven-day test): around office_a's 1 m doorway, with its leaf open and a person's
+  walk through it, each global plan can take the planner's 1 s budget of wall time,
+  12 s of sim time at the demo's 12x, and the robot stands inside its safety margin
+  of the leaf turning on the spot. The bound catches a second such patrol, or a robot
+  that never gives up, but not the first;
 * the prediction target: a day does not show the weekly rhythm nor, with the 1.5×-span
   rule, a full daily one, and three maps make the averaged model nearly as good as any,
   so FreMEn is held to within 10 % of the static and the averaged maps (1.1×, not 0.75×
