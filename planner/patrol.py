@@ -16,6 +16,8 @@ Behaviour:
   (:mod:`planner.straight`: a costmap makes the dock itself lethal). The report says
   whether docking succeeded.
 * A waypoint that fails is skipped (counted in ``waypoints_missed``).
+* An undock that fails (someone standing in front of the charger) misses every
+  waypoint, and the patrol ends with the straight move back onto the charger.
 * Battery below ``low_battery_fraction``: the remaining waypoints are missed and the
   robot returns to the dock.
 * E-stop: the current goal is cancelled and the patrol pauses; on release, the goal is
@@ -435,9 +437,14 @@ class PatrolExecutive:
         ok = nav.outcome is NavOutcome.SUCCEEDED
         if self.phase is PatrolPhase.UNDOCKING:
             if not ok:
-                # Could not leave the dock: nothing else is reachable either.
+                # Could not leave the dock (a person standing in front of it): nothing
+                # else is reachable either. The move may have left the contacts, so
+                # the patrol ends with the move back onto the charger.
                 st.missed += len(self.config.waypoints)
-                return self._finish(inp.now_s)
+                self._wp_index = len(self.config.waypoints)
+                self.phase = PatrolPhase.DOCKING
+                return self._out(goal=self._new_goal(self.config.dock_pose, "dock",
+                                                     straight=True))
             return self._out(goal=self._next_waypoint_or_home())
         if self.phase is PatrolPhase.PATROLLING:
             if ok:

@@ -123,7 +123,9 @@ def pose_array_xyyaw(payload: bytes) -> tuple[float, str, np.ndarray]:
         sec, nsec, slen = struct.unpack_from("<iII", body, 0)
         if slen > len(body) - 12:
             raise ValueError("frame_id runs past the end")
-        frame = bytes(body[12:12 + slen]).rstrip(b"\0").decode()
+        # The length counts one terminating NUL; a NUL inside the string is its own.
+        raw = bytes(body[12:12 + slen])
+        frame = (raw[:-1] if raw.endswith(b"\0") else raw).decode()
         off = (12 + slen + 3) & ~3
         (n,) = struct.unpack_from("<I", body, off)
         if n == 0:

@@ -168,8 +168,29 @@ def _end_undocked(ex: PatrolExecutive, t: float) -> float:
     g = ex.step(PatrolInput(t, pose=(0.0, 0.0, 0.0), battery_fraction=0.9)).goal
     assert g is not None and g.purpose == "undock"
     out = ex.step(PatrolInput(t + 1, nav=_done(g.goal_id, False)))  # cannot leave the dock
-    assert out.report is not None and not out.report.docked
+    purposes = []
+    while out.report is None:  # nor get back onto it: every goal fails
+        assert out.goal is not None
+        purposes.append(out.goal.purpose)
+        t += 1
+        out = ex.step(PatrolInput(t + 1, nav=_done(out.goal.goal_id, False)))
+    assert purposes == ["dock", "pre-dock", "pre-dock"], purposes
+    assert not out.report.docked
     return t + 1
+
+
+def test_a_patrol_that_cannot_leave_the_dock_ends_back_on_the_charger() -> None:
+    ex = _exec()
+    t = MONDAY_6 + 3 * 3600
+    g = ex.step(PatrolInput(t, pose=(0.0, 0.0, 0.0), battery_fraction=0.9)).goal
+    assert g is not None and g.purpose == "undock"
+    out = ex.step(PatrolInput(t + 30, pose=(0.05, 0.0, 0.0), nav=_done(g.goal_id, False)))
+    assert out.report is None and out.goal is not None
+    assert out.goal.purpose == "dock" and out.goal.straight
+    end = ex.step(PatrolInput(t + 32, pose=(0.0, 0.0, 0.0), nav=_done(out.goal.goal_id)))
+    rep = end.report
+    assert rep is not None and rep.docked and end.phase is PatrolPhase.IDLE
+    assert rep.waypoints_visited == 0 and rep.waypoints_missed == len(WPS)
 
 
 def test_a_patrol_ended_off_the_charger_is_followed_by_docking_again_while_idle() -> None:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import rerun as rr
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from nodes.recording.views import (
@@ -45,6 +45,7 @@ def positions(view) -> np.ndarray:
 @settings(max_examples=50, deadline=None)
 @given(st.lists(st.tuples(finite, finite, angles), max_size=20), st.text(max_size=7),
        st.floats(0, 2e9, allow_nan=False))
+@example([], "\x00", 0.0)  # a frame id that is a NUL: only the terminator is stripped
 def test_the_fast_pose_array_reader_agrees_with_rosbags(poses, frame, t) -> None:
     m = messages
     msg = m.msg_class("geometry_msgs/msg/PoseArray")(header=m.header(t, frame),
