@@ -16,7 +16,7 @@ Behaviour:
   (:mod:`planner.straight`: a costmap makes the dock itself lethal). The report says
   whether docking succeeded.
 * A waypoint that fails is skipped (counted in ``waypoints_missed``).
-* An undock that fails (someone standing in front of the charger) misses every
+* An undock that fails (something in the way for the move's time limit) misses every
   waypoint, and the patrol ends with the straight move back onto the charger.
 * Battery below ``low_battery_fraction``: the remaining waypoints are missed and the
   robot returns to the dock.
@@ -437,8 +437,8 @@ class PatrolExecutive:
         ok = nav.outcome is NavOutcome.SUCCEEDED
         if self.phase is PatrolPhase.UNDOCKING:
             if not ok:
-                # Could not leave the dock (a person standing in front of it): nothing
-                # else is reachable either. The move may have left the contacts, so
+                # Could not leave the dock (something in the way): nothing else is
+                # reachable either. The move may have left the contacts, so
                 # the patrol ends with the move back onto the charger.
                 st.missed += len(self.config.waypoints)
                 self._wp_index = len(self.config.waypoints)
