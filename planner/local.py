@@ -38,7 +38,7 @@ from scipy import ndimage
 
 from planner.costmap import Costmap
 from planner.robot import RobotModel
-from planner.seams import ControlOutput, Scan
+from planner.seams import ControlOutput, Scan, step_time
 
 __all__ = [
     "DwaConfig",
@@ -182,7 +182,7 @@ class ProgressMonitor:
         if math.hypot(pose[0] - self._ref[0], pose[1] - self._ref[1]) >= self.required_movement_m:
             self.reset(pose, now_s)
             return False
-        self._still_s += min(max(now_s - self._last_t, 0.0), self.max_step_s)
+        self._still_s += step_time(now_s, self._last_t, self.max_step_s)
         self._last_t = now_s
         return self._still_s > self.time_allowance_s
 

@@ -43,7 +43,15 @@ import numpy as np
 from planner.costmap import Costmap, mark_scan
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
-from planner.seams import Controller, GlobalPlanner, Plan, PlanFailed, Recovery, Scan
+from planner.seams import (
+    Controller,
+    GlobalPlanner,
+    Plan,
+    PlanFailed,
+    Recovery,
+    Scan,
+    step_time,
+)
 from planner.straight import StraightMove, StraightMoveConfig
 
 __all__ = [
@@ -406,8 +414,8 @@ class Navigator:
                 self._blocked_last_s = inp.now_s
                 self._blocked_s = 0.0
             else:
-                self._blocked_s += min(max(inp.now_s - self._blocked_last_s, 0.0),
-                                       self.config.max_step_s)
+                self._blocked_s += step_time(inp.now_s, self._blocked_last_s,
+                                             self.config.max_step_s)
                 self._blocked_last_s = inp.now_s
         else:
             self._blocked_last_s = None

@@ -30,6 +30,7 @@ __all__ = [
     "Pose2D",
     "Recovery",
     "Scan",
+    "step_time",
 ]
 
 Pose2D = tuple[float, float, float]
@@ -155,3 +156,12 @@ class Recovery(Protocol):
 
     def step(self, pose: Pose2D, now_s: float) -> BehaviourStep:
         """The command for this control step; ``done`` once finished or timed out."""
+
+
+def step_time(now_s: float, last_s: float, max_step_s: float) -> float:
+    """The time (s) a control step counts since the previous one: ``now_s - last_s``,
+    at least 0 (a clock that steps back) and at most ``max_step_s``. A longer gap is the
+    loop stalled or the clock jumping (a slow plan at a simulator's real-time factor, a
+    warp), not time the robot spent on its task; the stuck and time-limit clocks of the
+    navigator and the straight move count steps this way."""
+    return min(max(now_s - last_s, 0.0), max_step_s)

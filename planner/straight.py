@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.seams import Scan
+from planner.seams import Scan, step_time
 
 __all__ = ["StraightMove", "StraightMoveConfig", "StraightStep"]
 
@@ -181,7 +181,7 @@ class StraightMove:
         cfg = self.config
         if self.phase is _Phase.DONE:
             return StraightStep(0.0, 0.0, done=True)
-        self.elapsed_s += min(max(now_s - self._last_step_s, 0.0), cfg.max_step_s)
+        self.elapsed_s += step_time(now_s, self._last_step_s, cfg.max_step_s)
         self._last_step_s = now_s
         if self._started_docked is None and docked is not None:
             self._started_docked = docked
