@@ -204,10 +204,7 @@ class LocaliserNode(Node):
             self.drops.drop("pose_not_saved", str(exc))
 
     def publish_particles(self, t: float, particles: np.ndarray) -> None:
-        m = messages
-        poses = [m.pose(float(p[0]), float(p[1]), float(p[2])) for p in particles]
-        self.particles_pub.put(m.msg_class("geometry_msgs/msg/PoseArray")(
-            header=m.header(t, "map"), poses=poses))
+        self.particles_pub.put_encoded(messages.pose_array_cdr(t, "map", particles[:, :3]))
 
 
 def run(stack: StackConfig, name: str = "localiser") -> None:

@@ -13,6 +13,7 @@ runs :class:`planner.nav_link.NavLink` every control period. A goal in frame ``m
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import sys
@@ -31,7 +32,7 @@ from nodes.runtime.messages import goal_id_of
 from nodes.runtime.node import Node
 from planner.costmap import CostmapError
 from planner.global_planner import seed_ompl
-from planner.nav_link import NavEvents, PlannerConfig, build
+from planner.nav_link import NavEvents, PlannerConfig, build, motors_cut_reason
 from planner.robot import RobotModel
 from planner.seams import Scan
 from planner.tracking import PoseTracker, compose_pose
@@ -76,6 +77,11 @@ class PlannerNode(Node):
         self.subscribe(keys.ODOM, self.on_odom)
         self.subscribe(keys.BASE_STATE, self.on_base_state, latched=True)
         self._docked: bool | None = None
+        self._motors_cut: str | None = None
+        # How old (node clock) the pose and the odometry were at each recent control step:
+        # faster than real time on a loaded machine, the figure that says whether the
+        # controller acts on where the robot is.
+        self._ages: collections.deque[tuple[float, float]] = collections.deque(maxlen=3000)
         self.timer(self.nav.controller.control_period_s, self.control_step, "control")
 
     def _event(self, **kw: Any) -> None:
@@ -119,8 +125,13 @@ class PlannerNode(Node):
         if msg.header.frame_id not in MAP_FRAMES or not all(math.isfinite(v) for v in pose):
             self.drops.drop("bad_pose", f"frame {msg.header.frame_id!r}, pose {pose}")
             return
+        t = messages.stamp_to_s(msg.header.stamp)
         with self._lock:
-            self._tracker.on_pose(messages.stamp_to_s(msg.header.stamp), pose)
+            carried = self._tracker.on_pose(t, pose)
+        if not carried:
+            self.drops.drop("stale_pose", f"localiser pose stamped {t:.3f} is older than "
+                            f"the odometry's {self._tracker.history_s:.0f} s; the last "
+                            "correction stands")
 
     def on_scan(self, msg: Any) -> None:
         r = np.asarray(msg.ranges, dtype=np.float64)
@@ -147,6 +158,32 @@ class PlannerNode(Node):
 
     def on_base_state(self, msg: Any) -> None:
         self._docked = bool(msg.docked)
+        self._motors_cut = motors_cut_reason(
+            bumper=bool(msg.bumper), estop_latched=bool(msg.estop_latched),
+            estop_button=bool(msg.estop_button), motors_enabled=bool(msg.motors_enabled))
+
+    def input_ages(self) -> dict[str, dict[str, float]]:
+        """Percentiles (s of the node's clock) of the localiser pose's and the odometry's
+        age at the recent control steps."""
+        with self._lock:
+            ages = list(self._ages)
+        if not ages:
+            return {}
+        a = np.asarray(ages, dtype=np.float64)
+        return {name: {"p50": float(np.percentile(a[:, i], 50)),
+                       "p95": float(np.percentile(a[:, i], 95)), "max": float(a[:, i].max())}
+                for i, name in enumerate(("pose", "odom"))}
+
+    def stats(self) -> dict[str, Any]:
+        return {**super().stats(), "control_input_age_s": self.input_ages()}
+
+    def close(self) -> None:
+        ages = self.input_ages()
+        if ages:
+            self.log.info("age of the control inputs (s): %s", "; ".join(
+                f"{k} p50 {v['p50']:.2f} p95 {v['p95']:.2f} max {v['max']:.2f}"
+                for k, v in ages.items()))
+        super().close()
 
     # ------------------------------------------------------------------ control
     def _current_scan(self) -> Scan | None:
@@ -173,9 +210,13 @@ class PlannerNode(Node):
             pose = self._tracker.pose()
             scan = self._current_scan()
             silent = self._silent_s(now)
+            t_pose, t_odom = self._tracker.pose_stamp_s, self._tracker.odom_stamp_s
+            if t_pose is not None and t_odom is not None:
+                self._ages.append((now - t_pose, now - t_odom))
         if events.goal is not None:
             self.log.info("goal %s: (%.2f, %.2f, %.2f)", events.goal[0], *events.goal[1])
-        out = self.link.step(now, pose, scan, self._odom, events, self._docked, silent)
+        out = self.link.step(now, pose, scan, self._odom, events, self._docked, silent,
+                             self._motors_cut)
         if out.step.changed and out.step.message.startswith("holding"):
             self.log.warning("goal %s: %s", out.step.goal_id, out.step.message)
         step, hdr = out.step, messages.header(now, "map")

@@ -15,6 +15,15 @@ two pure pieces, so that the node only decodes, calls them and publishes:
   controller starts from is the odometry's when it is at most ``odom_max_age_s`` old,
   else the last command sent.
 
+While a goal is being driven, the link holds the robot (zero velocity, a status that
+says why, the navigator's clocks stopped) when the laser has gone silent, and while the
+base has cut its motors (a bump or the emergency stop: :func:`motors_cut_reason`). A
+robot that cannot move makes no progress whatever it does, so recoveries there only
+burn the sequence: a person who walks into the robot at 12x real time stops it for a
+minute of robot time until the driver resets the bump. A bump is contact with what lay
+on the way, so when the motors come back the navigator starts its next recovery, once,
+instead of driving on into it.
+
 Times are seconds of the node's clock; poses ``(x_m, y_m, yaw_rad)`` in the map frame.
 """
 
@@ -38,6 +47,7 @@ from planner.seams import GlobalPlanner, Scan
 from planner.straight import StraightMoveConfig
 
 __all__ = [
+    "BUMPED",
     "MapIntake",
     "NavEvents",
     "NavLink",
@@ -46,6 +56,7 @@ __all__ = [
     "PlannerConfig",
     "Prepared",
     "build",
+    "motors_cut_reason",
 ]
 
 Pose2D = tuple[float, float, float]
@@ -155,6 +166,25 @@ class MapIntake:
         return Prepared(cm, planner)
 
 
+#: :func:`motors_cut_reason` for a bump: the robot touched something.
+BUMPED = "the bumper is pressed (motors cut until the base is reset)"
+
+
+def motors_cut_reason(*, bumper: bool, estop_latched: bool, estop_button: bool,
+                      motors_enabled: bool = True) -> str | None:
+    """Why the base will not move whatever it is sent (``{ns}/base/state``'s bits), or
+    None when it will."""
+    if estop_button:
+        return "the emergency stop button is pressed"
+    if estop_latched:
+        return "the emergency stop is latched"
+    if bumper:
+        return BUMPED
+    if not motors_enabled:
+        return "the motors are disabled"
+    return None
+
+
 @dataclass(frozen=True)
 class NavLinkConfig:
     """Attributes:
@@ -201,23 +231,31 @@ class NavLink:
         self._last_status = -math.inf
         self._last_step: NavStep | None = None
         self._held_since: float | None = None
+        self._bumped = False  # the hold under way was (or included) a bump
 
-    def _hold(self, now_s: float, silent_s: float | None) -> NavLinkOutput | None:
+    def _hold(self, now_s: float, silent_s: float | None,
+              motors_cut: str | None) -> NavLinkOutput | None:
         """Zero velocity and a status saying why, while the robot moves on a goal with
-        no fresh scan; None when it may drive."""
+        no fresh scan or with its motors cut; None when it may drive."""
         limit = self.config.scan_max_age_s
         last = self._last_step
-        # A stack without a laser (silent_s None) is not held: only a laser gone silent.
-        if limit <= 0 or silent_s is None or last is None or last.state not in (
-                NavState.FOLLOWING, NavState.RECOVERING):
+        if last is None or last.state not in (NavState.FOLLOWING, NavState.RECOVERING):
             return None
-        if silent_s <= limit:
+        if motors_cut is not None:
+            why = motors_cut
+        # A stack without a laser (silent_s None) is not held: only a laser gone silent.
+        elif limit > 0 and silent_s is not None and silent_s > limit:
+            why = f"no scan for {silent_s:.1f} s (laser silent)"
+        else:
             return None
         entering = self._held_since is None
         if self._held_since is None:
             self._held_since = now_s
-        step = replace(last, v_mps=0.0, w_radps=0.0, plan=None, changed=entering,
-                       message=f"holding: no scan for {silent_s:.1f} s (laser silent)")
+        self._bumped = self._bumped or motors_cut == BUMPED
+        message = f"holding: {why}"
+        step = replace(last, v_mps=0.0, w_radps=0.0, plan=None,
+                       changed=entering or message != last.message, message=message)
+        self._last_step = step
         publish = entering or now_s - self._last_status >= self.config.status_period_s
         if publish:
             self._last_status = now_s
@@ -240,9 +278,11 @@ class NavLink:
         events: NavEvents,
         docked: bool | None = None,
         scan_silent_s: float | None = None,
+        motors_cut: str | None = None,
     ) -> NavLinkOutput:
         """One control step at ``now_s``; ``scan_silent_s``: how long (s) no scan has
-        come (None: the stack has no laser)."""
+        come (None: the stack has no laser); ``motors_cut``: why the base will not move
+        now (:func:`motors_cut_reason`), None when it will."""
         nav = self.nav
         if events.map is not None:
             nav.set_costmap(events.map.costmap, events.map.planner)
@@ -251,12 +291,13 @@ class NavLink:
         if events.goal is not None:
             nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
         elif not events.cancel:
-            held = self._hold(now_s, scan_silent_s)
+            held = self._hold(now_s, scan_silent_s, motors_cut)
             if held is not None:
                 return held
         if self._held_since is not None:
-            nav.resume_after_hold(pose, now_s, now_s - self._held_since)
+            nav.resume_after_hold(pose, now_s, now_s - self._held_since, contact=self._bumped)
             self._held_since = None
+            self._bumped = False
         step = nav.step(NavInput(now_s, pose, self.velocity(now_s, odom), scan, docked))
         self._last_step = step
         cmd: tuple[float, float] | None = None

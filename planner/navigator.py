@@ -213,6 +213,7 @@ class Navigator:
         self._straight_goal = False
         self._straight: StraightMove | None = None
         self._looked_again = False
+        self._recover_next = False  # a bump: start the next recovery at the next step
 
     # -- inputs ---------------------------------------------------------------------
 
@@ -253,6 +254,7 @@ class Navigator:
         self._straight_goal = straight
         self._straight = None
         self._looked_again = False
+        self._recover_next = False
         if straight:
             self.state = NavState.FOLLOWING
             self.message = "straight move"
@@ -293,6 +295,12 @@ class Navigator:
         if self._costmap is None:
             self.message = "waiting for a map"
             return 0.0, 0.0, None
+        if self._recover_next:
+            self._recover_next = False
+            if self.state in (NavState.FOLLOWING, NavState.RECOVERING):
+                self._behaviour = None
+                self._last_failure = None
+                return self._next_recovery(pose, inp, replan_now=False)
         if self.state is NavState.PLANNING:
             return self._plan_now(pose, inp)
         if self.state is NavState.RECOVERING:
@@ -356,15 +364,21 @@ class Navigator:
             return self._recover(pose, inp)
         return self._next_recovery(pose, inp)
 
-    def resume_after_hold(self, pose: Pose2D | None, now_s: float, held_s: float) -> None:
-        """The robot was held still from outside (no scan to drive on) for ``held_s``
-        until ``now_s``: the hold is not the robot's lack of progress, so the stuck
-        clocks restart and a straight move's time limit is extended by the hold."""
+    def resume_after_hold(self, pose: Pose2D | None, now_s: float, held_s: float,
+                          contact: bool = False) -> None:
+        """The robot was held still from outside (no scan to drive on, its motors cut)
+        for ``held_s`` until ``now_s``: the hold is not the robot's lack of progress, so
+        the stuck clocks restart and a straight move's time limit is extended by the
+        hold. ``contact``: the hold was a bump; the robot touched something on the way it
+        was driving, so the next step starts the next recovery (once, counted) rather
+        than driving on into it."""
         if pose is not None:
             self.progress.reset(pose, now_s)
         self._blocked_last_s = None
         if self._straight is not None:
             self._straight.held_until(now_s)
+        elif contact and self.state in (NavState.FOLLOWING, NavState.RECOVERING):
+            self._recover_next = True
 
     def _start_following(self, plan: Plan, pose: Pose2D, now_s: float) -> None:
         self.plan = plan

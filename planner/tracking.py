@@ -9,7 +9,11 @@ controller's pose is the localiser's correction applied to the newest odometry:
 
     pose_now = (pose ⊕ odom(t_pose)⁻¹) ⊕ odom_latest
 
-with the odometry at the pose's stamp interpolated between its samples. Likewise a scan is
+with the odometry at the pose's stamp interpolated between its samples. On a loaded machine
+faster than real time the pose can be seconds of robot time old when it comes (a 0.3 s
+wall-clock stall of the localiser is 3.6 s at 12×), so the odometry is kept for
+``history_s`` of it; a pose older than that cannot be carried to now, and the correction
+in use stands, as TF keeps the last map→odom. Likewise a scan is
 moved by the odometry since its stamp (:meth:`PoseTracker.since`) before the controller
 checks it: at 0.5 m/s, 0.15 s of robot time puts every obstacle 7 cm nearer than it
 looks. Poses are
@@ -47,18 +51,34 @@ class PoseTracker:
     """Keeps the map→odom correction of the latest localiser pose and the odometry.
 
     Args:
-        history_s: odometry kept to look the pose's stamp up in (s).
-        max_gap_s: odometry this far from the pose's stamp is not trusted; the localiser's
-            pose is then used as it is.
+        history_s: odometry kept to look the pose's stamp up in (s of the stamps' clock).
+        max_gap_s: odometry this far from the pose's stamp is not trusted. A pose older
+            than the history then leaves the correction in use (if there is one). A pose
+            newer than the odometry (the wheels' messages late, or after a warp of the
+            simulator's clock the odometry of the new time not yet in) is used as it
+            came until odometry at or after its stamp arrives; its correction is taken
+            then, so that the odometry carries it from there.
     """
 
-    def __init__(self, history_s: float = 2.0, max_gap_s: float = 0.5) -> None:
+    def __init__(self, history_s: float = 10.0, max_gap_s: float = 0.5) -> None:
         self.history_s = history_s
         self.max_gap_s = max_gap_s
         self._t: collections.deque[float] = collections.deque()
         self._odom: collections.deque[Pose2D] = collections.deque()
         self._correction: Pose2D | None = None
         self._pose: Pose2D | None = None
+        self._pose_t: float | None = None
+        self._pending: tuple[float, Pose2D] | None = None  # a pose awaiting its odometry
+
+    @property
+    def pose_stamp_s(self) -> float | None:
+        """The stamp of the localiser pose in use (None before the first)."""
+        return self._pose_t
+
+    @property
+    def odom_stamp_s(self) -> float | None:
+        """The stamp of the newest odometry (None before the first)."""
+        return self._t[-1] if self._t else None
 
     def on_odom(self, t_s: float, pose: Pose2D) -> None:
         """An odometry pose (odom frame) stamped ``t_s``."""
@@ -72,6 +92,12 @@ class PoseTracker:
         while self._t and self._t[0] < t_s - self.history_s:
             self._t.popleft()
             self._odom.popleft()
+        if self._pending is not None and t_s >= self._pending[0]:
+            pt, pp = self._pending
+            self._pending = None
+            at = self._odom_at(pt)
+            if at is not None:
+                self._correction = _compose(pp, _inverse(at))
 
     def _odom_at(self, t_s: float) -> Pose2D | None:
         ts = self._t
@@ -89,11 +115,21 @@ class PoseTracker:
         return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]),
                 math.remainder(a[2] + f * dyaw, 2.0 * math.pi))
 
-    def on_pose(self, t_s: float, pose: Pose2D) -> None:
-        """A localiser pose (map frame) stamped ``t_s``."""
-        self._pose = pose
+    def on_pose(self, t_s: float, pose: Pose2D) -> bool:
+        """A localiser pose (map frame) stamped ``t_s``. Returns False for a pose too old
+        to carry to now (older than the odometry history), which leaves the correction
+        in use; the caller counts those."""
+        ts = self._t
+        if ts and t_s < ts[0] - self.max_gap_s and self._correction is not None:
+            return False
+        self._pose, self._pose_t = pose, t_s
+        if ts and t_s > ts[-1]:
+            self._pending = (t_s, pose)  # its correction when the odometry gets there
+            return True
+        self._pending = None
         odom = self._odom_at(t_s)
         self._correction = None if odom is None else _compose(pose, _inverse(odom))
+        return True
 
     def since(self, t_s: float) -> Pose2D | None:
         """Where base_link was at ``t_s``, in base_link now (from the odometry): what a
@@ -106,7 +142,8 @@ class PoseTracker:
 
     def pose(self) -> Pose2D | None:
         """base_link in the map frame now: the correction on the newest odometry, or the
-        localiser's pose as it came when there is no odometry to carry it."""
-        if self._correction is None or not self._odom:
+        localiser's pose as it came when there is no odometry to carry it (none yet, or
+        none as new as the pose)."""
+        if self._correction is None or not self._odom or self._pending is not None:
             return self._pose
         return _compose(self._correction, self._odom[-1])

@@ -61,7 +61,7 @@ from fremen.localisation.stamped import OdomSample
 from fremen.mapping.patrol import PatrolMap, PatrolMapper, PatrolMapperConfig
 from nodes.runtime.robot import RobotDescription
 from planner.global_planner import OmplPlannerConfig, seed_ompl
-from planner.nav_link import NavEvents, NavLink, PlannerConfig, build
+from planner.nav_link import NavEvents, NavLink, PlannerConfig, build, motors_cut_reason
 from planner.patrol import PatrolConfig, PatrolReport, PatrolSchedule
 from planner.patrol_link import MapEvent, NavStatusIn, PatrolLink
 from planner.robot import RobotModel
@@ -393,7 +393,11 @@ class InProcessStack:
                 sc, laser_pose=compose_pose(moved, sc.laser_pose))
         s = self.sim.base.state
         docked = at_dock(s.pose, self.world.dock, self.sim.cfg.base.battery)
-        out = self.link.step(t, self.tracker.pose(), scan, self._odom, events, docked)
+        cut = motors_cut_reason(bumper=s.bumper, estop_latched=s.estop,
+                                estop_button=self.sim.base.estop_button,
+                                motors_enabled=s.motors_enabled)
+        out = self.link.step(t, self.tracker.pose(), scan, self._odom, events, docked,
+                             motors_cut=cut)
         if out.cmd is not None:
             self._command(*out.cmd)
         if out.publish_status:

@@ -8,6 +8,7 @@ The stack's own types are the ``.msg`` files in ``nodes/runtime/msgs/``, package
 from __future__ import annotations
 
 import math
+import struct
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -96,6 +97,26 @@ def pose(x: float, y: float, yaw: float) -> Any:
         x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)
     )
     return msg_class("geometry_msgs/msg/Pose")(position=point, orientation=q)
+
+
+def pose_array_cdr(t_s: float, frame_id: str, xyyaw: np.ndarray) -> bytes:
+    """A planar geometry_msgs/PoseArray as :func:`encode` would write it (little-endian
+    CDR), from an (N, 3) array of ``x_m, y_m, yaw_rad``, in one numpy pass. rosbags
+    builds a Python object per pose: 35-40 ms for the localiser's 500-2000 particles,
+    which at 12x real time, once a second of robot time, took half the localiser's
+    filter thread."""
+    a = np.asarray(xyyaw, dtype=np.float64).reshape(-1, 3)
+    st = stamp(t_s)
+    name = frame_id.encode() + b"\0"
+    head = struct.pack("<iII", int(st.sec), int(st.nanosec), len(name)) + name
+    head += b"\0" * (-len(head) % 4)
+    head += struct.pack("<I", len(a))
+    if len(a):
+        head += b"\0" * (-len(head) % 8)
+    poses = np.zeros((len(a), 7), dtype="<f8")
+    poses[:, 0], poses[:, 1] = a[:, 0], a[:, 1]
+    poses[:, 5], poses[:, 6] = np.sin(a[:, 2] / 2.0), np.cos(a[:, 2] / 2.0)
+    return b"\x00\x01\x00\x00" + head + poses.tobytes()
 
 
 def yaw_of(q: Any) -> float:

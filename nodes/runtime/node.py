@@ -156,6 +156,14 @@ class TypedPublisher:
         self._pub.put(payload)
         return payload
 
+    def put_encoded(self, payload: bytes) -> None:
+        """Publish a payload already CDR-encoded as this key's type, by one of the fast
+        writers of :mod:`nodes.runtime.messages` (e.g. :func:`~nodes.runtime.messages.pose_array_cdr`)."""
+        with self._lock:
+            if self._queryable is not None:
+                self._last = payload
+        self._pub.put(payload)
+
     def matching(self) -> bool:
         """Whether any subscriber currently matches this publisher."""
         return _is_matching(self._pub)

@@ -11,9 +11,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.costmap import Costmap, CostmapConfig, CostmapError
-from planner.nav_link import MapIntake, NavEvents, NavLink, NavLinkConfig, PlannerConfig, build
+from planner.nav_link import (
+    MapIntake,
+    NavEvents,
+    NavLink,
+    NavLinkConfig,
+    PlannerConfig,
+    build,
+    motors_cut_reason,
+)
 from planner.navigator import Navigator, NavigatorConfig, NavState
-from planner.recovery import RecoveryConfig
+from planner.recovery import RecoveryAction, RecoveryConfig
 from planner.robot import RobotModel
 from planner.seams import ControlOutput, Plan, PlanFailed, Scan
 
@@ -56,9 +64,10 @@ def _grid() -> npt.NDArray[np.int8]:
     return g
 
 
-def _link(status_period_s: float = 0.5) -> tuple[NavLink, Creep, MapIntake]:
+def _link(status_period_s: float = 0.5,
+          recovery: RecoveryConfig | None = None) -> tuple[NavLink, Creep, MapIntake]:
     creep = Creep()
-    nav = Navigator(NavigatorConfig(RecoveryConfig(sequence=())), planner=Line(),
+    nav = Navigator(NavigatorConfig(recovery or RecoveryConfig(sequence=())), planner=Line(),
                     controller=creep, recoveries={})
     intake = MapIntake(CostmapConfig(), RobotModel(), Line)
     return NavLink(nav, NavLinkConfig(status_period_s=status_period_s)), creep, intake
@@ -158,6 +167,52 @@ def test_a_silent_laser_holds_the_robot_says_why_and_it_goes_on_when_scans_retur
     link.step(62.0, (1.1, 1.0, 0.0), None, None, NavEvents(), scan_silent_s=2.0)
     out = link.step(62.1, (1.1, 1.0, 0.0), None, None, NavEvents(cancel=True), scan_silent_s=2.1)
     assert out.step.state is NavState.CANCELLED
+
+
+def test_motors_cut_by_a_bump_hold_the_goal_rather_than_fail_it_as_stuck() -> None:
+    """A person walked into the robot: the base cut its motors for a minute of robot
+    time until the driver's reset. Not moving then is not being stuck."""
+    link, creep, intake = _link(status_period_s=100.0, recovery=RecoveryConfig(
+        sequence=(RecoveryAction.REPLAN_WITH_SCAN,), cycles=1))
+    prepared = intake.prepare(_grid(), 0.1, (0.0, 0.0, 0.0))
+    pose = (1.0, 1.0, 0.0)
+    link.step(0.0, pose, None, None, NavEvents(goal=("g", GOAL), map=prepared))
+    bump = motors_cut_reason(bumper=True, estop_latched=False, estop_button=False)
+    assert bump is not None and "bumper" in bump
+    asked = len(creep.velocities)
+    first = link.step(0.1, pose, None, None, NavEvents(), motors_cut=bump)
+    assert first.cmd == (0.0, 0.0) and first.publish_status and "bumper" in first.step.message
+    for k in range(2, 600):  # 60 s standing still, with no recovery sequence to fall back on
+        out = link.step(0.1 * k, pose, None, None, NavEvents(), motors_cut=bump)
+        assert out.cmd == (0.0, 0.0) and out.step.state is NavState.FOLLOWING
+    assert len(creep.velocities) == asked
+    # Released: a bump is contact with what lay ahead, so one recovery (counted) before
+    # it drives on, not straight back into it.
+    back = link.step(60.0, pose, None, None, NavEvents())
+    assert back.cmd == (0.0, 0.0) and back.step.state is NavState.RECOVERING
+    assert back.step.recoveries == 1
+    on = link.step(60.1, pose, None, None, NavEvents())
+    assert on.step.state is NavState.FOLLOWING and on.step.recoveries == 1
+    assert link.step(60.2, pose, None, None, NavEvents()).cmd == (0.2, 0.0)
+    # An emergency stop released is no contact: the robot drives on at once.
+    estop = motors_cut_reason(bumper=False, estop_latched=True, estop_button=False)
+    link.step(61.0, pose, None, None, NavEvents(), motors_cut=estop)
+    after = link.step(70.0, pose, None, None, NavEvents())
+    assert after.cmd == (0.2, 0.0) and after.step.recoveries == 1
+    # Without the hold the same minute fails the goal (the stuck clock runs).
+    link2, _, intake2 = _link()
+    link2.step(0.0, pose, None, None, NavEvents(goal=("g", GOAL), map=intake2.prepare(
+        _grid(), 0.1, (0.0, 0.0, 0.0))))
+    states = {link2.step(0.1 * k, pose, None, None, NavEvents()).step.state for k in range(1, 600)}
+    assert NavState.FAILED in states
+
+
+def test_what_cuts_the_motors() -> None:
+    assert motors_cut_reason(bumper=False, estop_latched=False, estop_button=False) is None
+    assert "button" in str(motors_cut_reason(bumper=True, estop_latched=True, estop_button=True))
+    assert "latched" in str(motors_cut_reason(bumper=False, estop_latched=True, estop_button=False))
+    assert "disabled" in str(motors_cut_reason(bumper=False, estop_latched=False,
+                                               estop_button=False, motors_enabled=False))
 
 
 def test_without_a_laser_the_robot_is_never_held() -> None:

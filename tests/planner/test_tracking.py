@@ -71,3 +71,57 @@ def test_a_scan_is_moved_by_the_motion_since_it_was_taken() -> None:
     trk.on_odom(0.4, (0.1, 0.0, math.pi / 2))  # then turned left on the spot
     assert close(trk.since(0.2), (0.0, 0.0, -math.pi / 2))  # type: ignore[arg-type]
     assert trk.since(5.0) is None
+
+
+def test_a_pose_seconds_old_is_carried_to_now() -> None:
+    """At 12x on a loaded machine the localiser's pose came 3-6 s of robot time late
+    while the robot turned on the spot; carried by the odometry, the controller's pose is
+    where the robot is now, not where it was."""
+    trk = PoseTracker()
+    for k in range(301):  # 6 s turning on the spot at 0.5 rad/s, odometry at 50 Hz
+        trk.on_odom(0.02 * k, (0.0, 0.0, math.remainder(0.01 * k, 2 * math.pi)))
+    trk.on_pose(1.0, (7.4, 6.9, 0.5 - math.pi / 2))  # the map frame: odom turned -90°
+    now = trk.pose()
+    assert now is not None and close(now, (7.4, 6.9, math.remainder(3.0 - math.pi / 2, 2 * math.pi)))
+
+
+def test_a_pose_older_than_the_history_leaves_the_correction_in_use() -> None:
+    trk = PoseTracker(history_s=2.0)
+    for k in range(11):
+        trk.on_odom(0.1 * k, (0.1 * k, 0.0, 0.0))
+    assert trk.on_pose(1.0, (5.0, 3.0, 0.0))  # correction: odom shifted by (4, 3)
+    for k in range(11, 51):
+        trk.on_odom(0.1 * k, (0.1 * k, 0.0, 0.0))
+    assert not trk.on_pose(1.0, (9.0, 9.0, 0.0))  # 4 s old, beyond the 2 s kept
+    assert close(trk.pose(), (9.0, 3.0, 0.0))  # type: ignore[arg-type]
+    assert trk.on_pose(5.0, (9.1, 3.0, 0.0))  # a fresh one is used
+    assert close(trk.pose(), (9.1, 3.0, 0.0))  # type: ignore[arg-type]
+
+
+def test_a_pose_newer_than_the_odometry_is_carried_once_the_odometry_gets_there() -> None:
+    """After the simulator's warp the localiser's first pose of the new time reached the
+    planner before the odometry of that time did. Taken as it came and never carried,
+    it froze while the robot turned on the charger: the undock's alignment turned it
+    to 51 degrees off the corridor, into the wall's way."""
+    trk = PoseTracker()
+    for k in range(20):  # before the warp, standing on the charger
+        trk.on_odom(100.0 + 0.02 * k, (3.0, 4.0, 0.0))
+    trk.on_pose(10_000.0, (0.55, 9.75, -0.05))  # the new time, no odometry of it yet
+    assert close(trk.pose(), (0.55, 9.75, -0.05))  # type: ignore[arg-type]
+    for k in range(50):  # now the odometry of the new time: turning left at 0.5 rad/s
+        trk.on_odom(10_000.0 + 0.02 * k, (3.0, 4.0, 0.01 * k))
+    now = trk.pose()
+    assert now is not None and close(now, (0.55, 9.75, -0.05 + 0.49), 1e-9)
+
+
+def test_without_odometry_as_new_as_the_pose_it_is_used_as_it_came() -> None:
+    trk = PoseTracker()
+    for k in range(11):
+        trk.on_odom(0.1 * k, (0.1 * k, 0.0, 0.0))
+    trk.on_pose(0.5, (5.0, 3.0, 0.0))  # correction: odom shifted by (4.5, 3)
+    assert close(trk.pose(), (5.5, 3.0, 0.0))  # type: ignore[arg-type]
+    trk.on_pose(3.0, (7.0, 3.0, 0.0))  # the wheels' messages are late
+    assert close(trk.pose(), (7.0, 3.0, 0.0))  # type: ignore[arg-type]
+    trk.on_odom(3.0, (2.5, 0.0, 0.0))  # they come
+    trk.on_odom(3.1, (2.6, 0.0, 0.0))  # and carry the pose 0.1 m on
+    assert close(trk.pose(), (7.1, 3.0, 0.0))  # type: ignore[arg-type]

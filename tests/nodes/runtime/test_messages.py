@@ -67,3 +67,25 @@ def test_garbage_payloads_raise_only_message_error(data, typename):
         messages.decode(data, typename)
     except messages.MessageError:
         pass
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4), st.floats(-10.0, 10.0)),
+                max_size=40),
+       st.text(max_size=12).filter(lambda s: "\0" not in s),
+       st.floats(0.0, 2.0**31 - 2))
+def test_the_fast_pose_array_writer_is_what_rosbags_reads(
+        poses: list[tuple[float, float, float]], frame: str, t: float) -> None:
+    a = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    fast = messages.pose_array_cdr(t, frame, a)
+    ref = messages.encode(messages.msg_class("geometry_msgs/msg/PoseArray")(
+        header=messages.header(t, frame), poses=[messages.pose(*p) for p in poses]),
+        keys.PARTICLES.msgtype)
+    assert len(fast) == len(ref)
+    msg = messages.decode(fast, keys.PARTICLES.msgtype)
+    assert msg.header.frame_id == frame
+    assert messages.stamp_to_s(msg.header.stamp) == messages.stamp_to_s(messages.stamp(t))
+    assert len(msg.poses) == len(poses)
+    for got, (x, y, yaw) in zip(msg.poses, poses, strict=True):
+        assert (got.position.x, got.position.y, got.position.z) == (x, y, 0.0)
+        assert abs(math.remainder(messages.yaw_of(got.orientation) - yaw, 2 * math.pi)) < 1e-9
