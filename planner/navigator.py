@@ -291,6 +291,12 @@ class Navigator:
             self.message = "waiting for a pose"
             return 0.0, 0.0, None
         if self._straight_goal:
+            if self._recover_next:
+                self._recover_next = False
+                self.message = "bumped on the straight move"
+                self.state = NavState.FAILED
+                self.failure = NavFailure.STUCK
+                return 0.0, 0.0, None
             return self._drive_straight(pose, inp)
         if self._costmap is None:
             self.message = "waiting for a map"
@@ -371,12 +377,16 @@ class Navigator:
         the stuck clocks restart and a straight move's time limit is extended by the
         hold. ``contact``: the hold was a bump; the robot touched something on the way it
         was driving, so the next step starts the next recovery (once, counted) rather
-        than driving on into it."""
+        than driving on into it, and a straight move, which has no recoveries (onto the
+        charger it looks for contact by driving on), fails ``stuck`` for its caller to
+        try again from the start of its line."""
         if pose is not None:
             self.progress.reset(pose, now_s)
         self._blocked_last_s = None
-        if self._straight is not None:
-            self._straight.held_until(now_s)
+        if self._straight_goal:
+            if self._straight is not None:
+                self._straight.held_until(now_s)
+            self._recover_next = contact
         elif contact and self.state in (NavState.FOLLOWING, NavState.RECOVERING):
             self._recover_next = True
 

@@ -207,6 +207,21 @@ def test_motors_cut_by_a_bump_hold_the_goal_rather_than_fail_it_as_stuck() -> No
     assert NavState.FAILED in states
 
 
+def test_a_bump_ends_a_straight_move_for_the_caller_to_try_again() -> None:
+    """Reversing onto the charger at a wrong heading, the robot met the charger's back
+    without contact. A straight move looks for contact by driving on, so resumed after
+    the reset it met it again at once, every minute, for good."""
+    link, _, _ = _link(status_period_s=100.0)
+    pose = (1.15, 9.75, 0.0)
+    link.step(0.0, pose, None, None, NavEvents(goal=("dock", (0.55, 9.75, 0.0)), straight=True))
+    bump = motors_cut_reason(bumper=True, estop_latched=False, estop_button=False)
+    held = link.step(0.1, pose, None, None, NavEvents(), motors_cut=bump)
+    assert held.cmd == (0.0, 0.0) and held.step.state is NavState.FOLLOWING
+    out = link.step(60.0, pose, None, None, NavEvents())
+    assert out.step.state is NavState.FAILED and out.step.failure == "stuck"
+    assert "bumped" in out.step.message and out.finished
+
+
 def test_what_cuts_the_motors() -> None:
     assert motors_cut_reason(bumper=False, estop_latched=False, estop_button=False) is None
     assert "button" in str(motors_cut_reason(bumper=True, estop_latched=True, estop_button=True))
