@@ -232,6 +232,9 @@ class NavLink:
         self._last_step: NavStep | None = None
         self._held_since: float | None = None
         self._bumped = False  # the hold under way was (or included) a bump
+        # The bumper was already latched when the goal came (a docking's bump that the
+        # driver has not reset yet): that contact is not one on this goal's way.
+        self._bump_predates_goal = False
 
     def _hold(self, now_s: float, silent_s: float | None,
               motors_cut: str | None) -> NavLinkOutput | None:
@@ -251,7 +254,7 @@ class NavLink:
         entering = self._held_since is None
         if self._held_since is None:
             self._held_since = now_s
-        self._bumped = self._bumped or motors_cut == BUMPED
+        self._bumped = self._bumped or (motors_cut == BUMPED and not self._bump_predates_goal)
         message = f"holding: {why}"
         step = replace(last, v_mps=0.0, w_radps=0.0, plan=None,
                        changed=entering or message != last.message, message=message)
@@ -288,8 +291,11 @@ class NavLink:
             nav.set_costmap(events.map.costmap, events.map.planner)
         if events.cancel:
             nav.cancel()
+        if motors_cut != BUMPED:
+            self._bump_predates_goal = False
         if events.goal is not None:
             nav.set_goal(events.goal[0], events.goal[1], now_s, straight=events.straight)
+            self._bump_predates_goal = motors_cut == BUMPED
         elif not events.cancel:
             held = self._hold(now_s, scan_silent_s, motors_cut)
             if held is not None:

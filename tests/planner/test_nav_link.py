@@ -222,6 +222,25 @@ def test_a_bump_ends_a_straight_move_for_the_caller_to_try_again() -> None:
     assert "bumped" in out.step.message and out.finished
 
 
+def test_a_bump_latched_before_the_goal_came_is_waited_out_not_counted() -> None:
+    """Docked against the charger, the bumper was still latched from the docking when
+    the next patrol's undock began: that contact is not one on the undock's way, so the
+    move waits for the reset and then drives, rather than failing ``stuck`` at once."""
+    link, _, _ = _link(status_period_s=100.0)
+    pose = (0.55, 9.75, 0.0)
+    bump = motors_cut_reason(bumper=True, estop_latched=False, estop_button=False)
+    link.step(0.0, pose, None, None, NavEvents(goal=("undock", (1.15, 9.75, 0.0)),
+                                               straight=True), motors_cut=bump)
+    held = link.step(0.1, pose, None, None, NavEvents(), motors_cut=bump)
+    assert held.cmd == (0.0, 0.0) and held.step.state is NavState.FOLLOWING
+    out = link.step(60.0, pose, None, None, NavEvents())
+    assert out.step.state is NavState.FOLLOWING and out.cmd is not None and out.cmd[0] > 0
+    # A bump that rises on the way after that still ends the move.
+    link.step(61.0, pose, None, None, NavEvents(), motors_cut=bump)
+    again = link.step(120.0, pose, None, None, NavEvents())
+    assert again.step.state is NavState.FAILED and "bumped" in again.step.message
+
+
 def test_what_cuts_the_motors() -> None:
     assert motors_cut_reason(bumper=False, estop_latched=False, estop_button=False) is None
     assert "button" in str(motors_cut_reason(bumper=True, estop_latched=True, estop_button=True))
