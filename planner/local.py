@@ -35,6 +35,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from planner.costmap import Costmap
 from planner.robot import RobotModel
@@ -76,6 +77,13 @@ class DwaConfig:
             no more than a grid cell closer, are admissible: the robot creeps along the
             edge of a doorway rather than freezing in it, but not at a wall. Nearer than
             that already, rollouts that get no closer and stay outside the radius are.
+        escape_gain_m: inside the safety margin, or a noisy hit already inside the
+            radius (a shut door met late leaves the robot a centimetre from it), a
+            rollout no faster than the creep speed whose exact distance to the nearest
+            hit point never falls below where it starts, and ends at least this much
+            farther, is admissible: it leaves the contact. The grid's
+            cells are too coarse for so short a move, and without it the robot freezes
+            against the door until the patrol gives up. About the laser's range noise.
         lookahead_m, min_lookahead_m: the carrot's distance along the plan; the shorter
             one when an obstacle is nearer than ``slow_clearance_m`` (a doorway), where a
             far carrot pulls the robot across the corner it is turning round.
@@ -105,6 +113,7 @@ class DwaConfig:
     reaction_s: float = 0.15
     creep_speed_mps: float = 0.1
     creep_clearance_m: float = 0.02
+    escape_gain_m: float = 0.01
     lookahead_m: float = 1.0
     min_lookahead_m: float = 0.4
     local_grid_size_m: float = 6.0
@@ -214,9 +223,10 @@ class DwaController:
 
     # -- scan -------------------------------------------------------------------------
 
-    def _distance_grid(self, scan: Scan) -> tuple[FloatArray, int, float]:
+    def _distance_grid(self, scan: Scan) -> tuple[FloatArray, int, float, FloatArray]:
         """Distance (m) from every local-grid cell to the nearest hit point, the number
-        of dropped beams and the nearest hit's range from base_link."""
+        of dropped beams, the nearest hit's range from base_link, and the hit points
+        (N, 2) in base_link."""
         cfg = self.config
         r = np.asarray(scan.ranges_m, dtype=float).ravel()
         a = np.asarray(scan.angles_rad, dtype=float).ravel()
@@ -233,13 +243,14 @@ class DwaController:
         inside = (col >= 0) & (col < self._n) & (row >= 0) & (row < self._n)
         dropped = int(r.size - inside.sum())
         nearest = float(np.hypot(px, py).min()) if px.size else math.inf
+        points = np.stack([px, py], axis=1)
         if not inside.any():
-            return np.full((self._n, self._n), math.inf), dropped, nearest
+            return np.full((self._n, self._n), math.inf), dropped, nearest, points
         occ = np.zeros((self._n, self._n), dtype=bool)
         occ[row[inside], col[inside]] = True
         dist = ndimage.distance_transform_edt(~occ) * res
         # Cell centres are up to half a diagonal from the true hit point.
-        return np.maximum(dist - 0.5 * math.sqrt(2.0) * res, 0.0), dropped, nearest
+        return np.maximum(dist - 0.5 * math.sqrt(2.0) * res, 0.0), dropped, nearest, points
 
     # -- rollouts ---------------------------------------------------------------------
 
@@ -304,9 +315,10 @@ class DwaController:
         ):
             return self._brake(v0, w0, math.inf, 0, 0)
         if scan is not None:
-            dist_grid, dropped, nearest = self._distance_grid(scan)
+            dist_grid, dropped, nearest, points = self._distance_grid(scan)
         else:
             dist_grid, dropped, nearest = np.full((self._n, self._n), math.inf), 0, math.inf
+            points = np.empty((0, 2))
         goal = path[-1]
         goal_yaw = float(goal[2]) if path.shape[1] >= 3 and math.isfinite(goal[2]) else pose[2]
         goal_pose = (float(goal[0]), float(goal[1]), goal_yaw)
@@ -371,9 +383,13 @@ class DwaController:
             floor = max(floor, here - res) if here >= floor else max(lim.radius_m, here - 1e-6)
             creep = (np.abs(v) <= cfg.creep_speed_mps) & (clear.min(axis=1) >= floor)
             admissible |= (v == 0.0) | away | creep
-        # Already inside the robot's radius: only turning on the spot or braking is safe.
+        escape = self._escape(v, x, y, points, limit) if nearest < limit else None
+        if escape is not None:
+            admissible |= escape
+        # Already inside the robot's radius: only turning on the spot, braking, or
+        # leaving the contact is safe.
         if nearest < lim.radius_m:
-            admissible &= v <= 0.0
+            admissible &= (v <= 0.0) if escape is None else ((v <= 0.0) | escape)
         if not admissible.any():
             return self._turn_or_brake(pose, path, v0, w0, nearest, dropped, 0)
 
@@ -410,6 +426,25 @@ class DwaController:
             turn = self._turn_to_path(pose, path, v0, w0, nearest)
             if turn is not None:
                 return replace(out, v_mps=0.0, w_radps=turn, blocked=False, turning_in_place=True)
+        return out
+
+    def _escape(self, v: FloatArray, x: FloatArray, y: FloatArray, points: FloatArray,
+                limit_m: float) -> npt.NDArray[np.bool_]:
+        """The creep-speed rollouts (S,) that leave a contact: their exact distance to
+        the nearest hit point (base_link, m) never falls below its start and ends at
+        least ``escape_gain_m`` farther."""
+        cfg = self.config
+        gain = cfg.escape_gain_m
+        slow = np.flatnonzero((v > 0.0) & (v <= cfg.creep_speed_mps))
+        out = np.zeros(v.shape, dtype=bool)
+        reach = limit_m + float(np.abs(v[slow]).max(initial=0.0)) * float(self._t[-1]) + gain
+        near = points[np.hypot(points[:, 0], points[:, 1]) < reach]
+        if slow.size == 0 or near.shape[0] == 0:
+            return out
+        d0 = float(np.hypot(near[:, 0], near[:, 1]).min())
+        poses = np.stack([x[slow].ravel(), y[slow].ravel()], axis=1)
+        d = cKDTree(near).query(poses)[0].reshape(slow.size, -1)  # (S', T)
+        out[slow] = (d.min(axis=1) >= d0) & (d[:, -1] >= d0 + gain)
         return out
 
     def _turn_or_brake(

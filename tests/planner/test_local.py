@@ -197,3 +197,31 @@ def test_a_stalled_control_loop_is_not_a_robot_without_progress() -> None:
         if stuck:
             break
     assert stuck and 112.7 + 8.9 <= t <= 112.7 + 10.1
+
+
+def test_against_a_shut_door_met_late_it_leaves_the_contact_never_getting_closer() -> None:
+    """A door shut in front of the robot as it turned into the doorway left it 1 cm from
+    the leaf, the 1 cm laser noise putting hits inside its radius; its plan runs back
+    along the corridor. Turning alone never freed it (18 recoveries in a live patrol)."""
+    ctrl = DwaController(DwaConfig(safety_margin_m=0.03))
+    rng = np.random.default_rng(3)
+    plan = np.array([[x, 0.39, 0.0] for x in np.linspace(0.0, 12.0, 241)])
+    for yaw_deg in (-30.0, 0.0, 23.0):
+        pose = [0.0, 0.36, math.radians(yaw_deg)]  # the leaf is the line y = 0
+        v = w = 0.0
+        lowest = pose[1]
+        for _ in range(100):
+            a = pose[2] + ANGLES
+            s = np.sin(a)
+            with np.errstate(divide="ignore"):
+                r = -pose[1] / s
+            r = np.where(s < -1e-3, r + rng.normal(0.0, 0.01, r.shape), np.inf)
+            out = ctrl.compute((pose[0], pose[1], pose[2]), (v, w), plan,
+                               Scan(r, ANGLES, range_max_m=29.0))
+            v, w = out.v_mps, out.w_radps
+            pose[0] += v * math.cos(pose[2]) * 0.1
+            pose[1] += v * math.sin(pose[2]) * 0.1
+            pose[2] += w * 0.1
+            lowest = min(lowest, pose[1])
+        assert lowest > 0.36 - 1e-3, yaw_deg  # never nearer the leaf than it stood
+        assert pose[1] > 0.35 + 0.03 and pose[0] > 0.5, (yaw_deg, pose)  # out, and away
