@@ -41,10 +41,19 @@ class StraightMoveConfig:
 
     Attributes:
         speed_mps: cruise speed along the line (either direction).
-        yaw_rate_radps: turning speed on the spot.
+        yaw_rate_radps: the fastest turn on the spot.
+        min_yaw_rate_radps: the slowest turn on the spot. Turning on the spot is
+            ``heading_gain`` times the error between these two: a turn at full rate on
+            a pose that arrives some hundreds of milliseconds late (a loaded machine,
+            faster than real time) overshoots by that much times the rate, 25 degrees
+            in a live run, which put the corridor's wall in the undock's way.
         position_tolerance_m, yaw_tolerance_rad: done within these of the goal.
         heading_gain: rad/s of turn per rad of heading error (plus the lateral term).
         lateral_gain: rad of heading correction per m off the line.
+        realign_rad: driving, a heading further than this from the one the steering
+            wants stops the robot to turn on the spot first: the forward clearance check
+            sweeps along the heading, and a robot that faces the wall beside the line
+            would wait there for ever for the wall to go.
         max_lateral_error_m: further off the line than this, the move fails (``stuck``).
         clearance_m: moving forward, an obstacle in the swept corridor nearer than this
             beyond the robot's radius stops the robot.
@@ -62,10 +71,12 @@ class StraightMoveConfig:
 
     speed_mps: float = 0.15
     yaw_rate_radps: float = 0.5
+    min_yaw_rate_radps: float = 0.1
     position_tolerance_m: float = 0.03
     yaw_tolerance_rad: float = 0.05
     heading_gain: float = 1.5
     lateral_gain: float = 2.0
+    realign_rad: float = 0.15
     max_lateral_error_m: float = 0.3
     clearance_m: float = 0.05
     timeout_s: float = 30.0
@@ -75,11 +86,13 @@ class StraightMoveConfig:
     contact_search_m: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("speed_mps", "yaw_rate_radps", "position_tolerance_m",
-                     "yaw_tolerance_rad", "heading_gain", "max_lateral_error_m", "timeout_s",
-                     "max_step_s"):
+        for name in ("speed_mps", "yaw_rate_radps", "min_yaw_rate_radps",
+                     "position_tolerance_m", "yaw_tolerance_rad", "heading_gain",
+                     "realign_rad", "max_lateral_error_m", "timeout_s", "max_step_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
+        if self.min_yaw_rate_radps > self.yaw_rate_radps:
+            raise ValueError("min_yaw_rate_radps must not exceed yaw_rate_radps")
         if min(self.lateral_gain, self.clearance_m, self.slow_down_m, self.seat_m,
                self.contact_search_m) < 0:
             raise ValueError("lateral_gain, clearance_m, slow_down_m, seat_m and "
@@ -150,6 +163,12 @@ class StraightMove:
         return (self.onto_charger and docked is False and self._started_docked is False
                 and self.config.contact_search_m > 0)
 
+    def _turn(self, err: float) -> float:
+        """The yaw rate (rad/s) that turns the robot on the spot through ``err`` rad."""
+        cfg = self.config
+        rate = min(cfg.yaw_rate_radps, max(cfg.min_yaw_rate_radps, cfg.heading_gain * abs(err)))
+        return math.copysign(rate, err)
+
     def _drive_yaw(self) -> float:
         return _wrap(self.line_yaw + (math.pi if self.reverse else 0.0))
 
@@ -205,15 +224,20 @@ class StraightMove:
             if abs(err) <= cfg.yaw_tolerance_rad:
                 self.phase = _Phase.DRIVE
             else:
-                return StraightStep(0.0, math.copysign(cfg.yaw_rate_radps, err),
-                                    message="aligning with the line")
+                return StraightStep(0.0, self._turn(err), message="aligning with the line")
         if self.phase is _Phase.DRIVE:
             remaining, across = self._along_and_across(pose)
             if abs(across) > cfg.max_lateral_error_m:
                 return StraightStep(0.0, 0.0, failure="stuck",
                                     message=f"{abs(across):.2f} m off the straight line")
+            # Steer back onto the line. The same heading correction serves both
+            # directions: reversing, the robot moves opposite to its heading.
+            want = self._drive_yaw() - math.atan(cfg.lateral_gain * across)
+            err = _wrap(want - pose[2])
             if remaining <= cfg.position_tolerance_m:
                 self.phase = _Phase.SEARCH if self._seeks_contact(docked) else _Phase.TURN
+            elif abs(err) > cfg.realign_rad:
+                return StraightStep(0.0, self._turn(err), message="turning back to the line")
             elif self._blocked(pose, remaining, scan):
                 return StraightStep(0.0, 0.0, message="waiting: something is in the way")
             else:
@@ -221,11 +245,7 @@ class StraightMove:
                 speed = cfg.speed_mps
                 if cfg.slow_down_m > 0 and remaining < cfg.slow_down_m:
                     speed *= 1.0 / 3.0 + (2.0 / 3.0) * remaining / cfg.slow_down_m
-                # Steer back onto the line. The same heading correction serves both
-                # directions: reversing, the robot moves opposite to its heading.
-                want = self._drive_yaw() - math.atan(cfg.lateral_gain * across)
-                w = cfg.heading_gain * _wrap(want - pose[2])
-                w = max(-cfg.yaw_rate_radps, min(cfg.yaw_rate_radps, w))
+                w = max(-cfg.yaw_rate_radps, min(cfg.yaw_rate_radps, cfg.heading_gain * err))
                 return StraightStep(direction * speed, w, message="driving straight")
         if self.phase is _Phase.SEARCH:
             remaining, _ = self._along_and_across(pose)
@@ -240,5 +260,4 @@ class StraightMove:
         if abs(err) <= cfg.yaw_tolerance_rad:
             self.phase = _Phase.DONE
             return StraightStep(0.0, 0.0, done=True, message="arrived")
-        return StraightStep(0.0, math.copysign(cfg.yaw_rate_radps, err),
-                            message="turning to the goal's heading")
+        return StraightStep(0.0, self._turn(err), message="turning to the goal's heading")

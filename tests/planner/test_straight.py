@@ -165,3 +165,71 @@ def test_a_hold_does_not_count_towards_the_time_limit() -> None:
     # excluded (the clock-jump clamp alone would count a second of it).
     for k in range(1, 295):
         assert not move.step((0.0, 0.0, 0.0), 25.0 + 0.1 * k, _wall_ahead(0.5)).failure
+
+
+def _corridor_scan(pose: tuple[float, float, float], south_y: float = 9.0,
+                   north_y: float = 10.5) -> Scan:
+    """The corridor's two long walls (map y = south_y, north_y) seen from ``pose``."""
+    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 541)
+    lx = 0.15
+    ly_map = pose[1] + lx * math.sin(pose[2])
+    s = np.sin(pose[2] + angles)
+    with np.errstate(divide="ignore"):
+        r = np.where(s < -1e-3, (south_y - ly_map) / s,
+                     np.where(s > 1e-3, (north_y - ly_map) / s, np.inf))
+    return Scan(np.minimum(r, 9.9), angles, (lx, 0.0, 0.0), 0.05, 10.0)
+
+
+def test_an_undock_that_faces_the_corridors_wall_turns_back_to_the_line() -> None:
+    """An alignment overshot to 26 degrees off the line puts the corridor's wall in the
+    swept box ahead of the robot: it turns back to the line and drives, rather than
+    waiting for the wall to go until the move's time is up."""
+    move = StraightMove(CFG, (0.59, 9.74, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
+    # The alignment ends on a late pose that says the robot faces along the line ...
+    first = move.step((0.59, 9.74, 0.0), 0.0, _corridor_scan((0.59, 9.74, 0.0)))
+    assert first.message == "driving straight"
+    # ... while it has turned on to 26 degrees off it.
+    x, y, yaw = 0.59, 9.74, math.radians(-26.0)
+    t, trace = DT, []
+    for _ in range(300):
+        s = move.step((x, y, yaw), t, _corridor_scan((x, y, yaw)))
+        trace.append(s)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * math.cos(yaw) * DT
+        y += s.v_mps * math.sin(yaw) * DT
+        yaw += s.w_radps * DT
+        t += DT
+    assert trace[-1].done, trace[-1].message
+    assert not any("waiting" in s.message for s in trace)
+    assert abs(x - 1.15) <= CFG.position_tolerance_m + 0.02 and t < 15.0
+
+
+def test_turning_on_a_late_pose_does_not_overshoot_by_the_lag_times_full_rate() -> None:
+    """The pose the move steers by is 0.5 s old. Starting 5.5 degrees off the line, the
+    true heading never gets more than 5 degrees off it the other way (at a full 0.5 rad/s
+    the lag alone would carry it 14 degrees past)."""
+    lag = 5  # steps of DT
+    move = StraightMove(CFG, (0.59, 9.74, 0.0), (1.15, 9.75, 0.0), 0.35, 0.0)
+    x, y, yaw = 0.59, 9.74, math.radians(5.5)
+    history = [(x, y, yaw)] * lag
+    t, worst = 0.0, 0.0
+    for _ in range(300):
+        s = move.step(history[-lag], t)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * math.cos(yaw) * DT
+        y += s.v_mps * math.sin(yaw) * DT
+        yaw += s.w_radps * DT
+        history.append((x, y, yaw))
+        worst = min(worst, yaw)
+        t += DT
+    assert s.done, s.message
+    assert math.degrees(worst) > -5.0
+
+
+def test_a_small_heading_error_is_turned_slowly() -> None:
+    move = StraightMove(CFG, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.35, 0.0)
+    assert move.step((0.0, 0.0, 0.1), 0.0).w_radps == -CFG.heading_gain * 0.1
+    assert move.step((0.0, 0.0, 0.06), 0.1).w_radps == -CFG.min_yaw_rate_radps
+    assert move.step((0.0, 0.0, 1.0), 0.2).w_radps == -CFG.yaw_rate_radps
