@@ -17,14 +17,7 @@ where a one-day run cannot reach them, as noted:
   the seven-day test;
 * recoveries: ≤ 3 a patrol on average and ≤ 8 in any (a navigator gives up a goal
   after 8), rather than ≤ 3 in every patrol: the injected patrol's map is built off the
-  pose, and a busy machine's reaction times add a few. One patrol of the run is exempt
-  from both and held to ≤ 32 (8 for each of its four waypoints), for a known defect
-  of the 15:00 patrol (20 and 13 recoveries in two runs, 31 in a 15:00 patrol of the
-  seven-day test): around office_a's 1 m doorway, with its leaf open and a person's
-  walk through it, each global plan can take the planner's 1 s budget of wall time,
-  12 s of sim time at the demo's 12x, and the robot stands inside its safety margin
-  of the leaf turning on the spot. The bound catches a second such patrol, or a robot
-  that never gives up, but not the first;
+  pose, and a busy machine's reaction times add a few (0 to 2 a patrol measured);
 * the prediction target: a day does not show the weekly rhythm nor, with the 1.5×-span
   rule, a full daily one, and three maps make the averaged model nearly as good as any,
   so FreMEn is held to within 10 % of the static and the averaged maps (1.1×, not 0.75×
@@ -69,11 +62,8 @@ def test_the_live_loop_for_a_day(tmp_path: Path) -> None:
     verdicts = {r["patrol"]: (r["map_judged"], r["map_accepted"]) for r in rows}
     assert verdicts == {1: (True, True), 2: (True, False), 3: (True, True), 4: (True, True)}
     # A waypoint is missed only when its room's door was shut (no_path), never from churn.
-    by_recoveries = sorted(rows, key=lambda r: r["recoveries"])
-    worst, others = by_recoveries[-1], by_recoveries[:-1]
-    assert sum(r["recoveries"] for r in others) <= 3 * len(others), rows
-    assert all(r["recoveries"] <= 8 for r in others), rows
-    assert worst["recoveries"] <= 32 and worst["docked"], worst
+    recoveries = [r["recoveries"] for r in rows]
+    assert sum(recoveries) <= 3 * len(rows) and max(recoveries) <= 8, rows
     assert fig["achieved real-time factor while patrolling"]["value"] >= 9.0
     assert fig["FreMEn error / static error"]["value"] <= 1.1
     assert fig["FreMEn error / averaged error"]["value"] <= 1.1

@@ -6,10 +6,16 @@ the test asserts a bound above the figures measured (README), for the run-to-run
 of a live stack whose thread timing moves the filter's resampling, so that they cannot
 get worse unseen:
 
-* localisation p95 ≤ 0.15 m (measured 0.092 m on the training seed and 0.108 m on seed
-  0; target 0.10 m, not met);
-* localisation max ≤ 0.40 m (measured 0.179 m on seed 0, which meets the 0.25 m target,
-  but 0.282 m on the training seed, which does not): one pose of one shut-door patrol.
+* localisation p95 ≤ 0.13 m (target 0.10 m; measured on seed 0 0.080 and 0.089 m in
+  two runs of this code, and 0.105, 0.086 and 0.094 m in runs without one or both of
+  the controller's escape from a contact and the straight move's proportional turn);
+* localisation max ≤ 0.30 m (target 0.25 m; measured 0.152 and 0.218 m, and 0.232,
+  0.220 and 0.182 m in those runs; CI's runs of older code gave 0.285 and 0.358 m):
+  one pose of one shut-door patrol.
+
+Recoveries are held to the one-day test's bounds, ≤ 3 a patrol on average and ≤ 8 in
+any (a navigator gives up a goal after 8): measured 0.5 and 6, 1.1 and 5 (and, in an
+earlier run, a patrol of 18 that the escape from a contact has since fixed).
 
 The one-day test (``test_demo_e2e.py``) runs the same loop in a minute; this one takes
 about seven.
@@ -49,5 +55,7 @@ def test_the_default_demo_for_a_week(tmp_path: Path) -> None:
     for fault in ("0.3 m 0", "0.5 m 0", "1 m 0", "0 m 5", "0 m 10", "0 m 20", "0.5 m 10"):
         assert fig[f"gate: rejected, knocked {fault} deg"] == 100.0, fault
     # Not met, or met on one seed only: held above the README's figures.
-    assert fig["localisation error p95, all patrols"] <= 0.15
-    assert fig["localisation error max, all patrols"] <= 0.40
+    assert fig["localisation error p95, all patrols"] <= 0.13
+    assert fig["localisation error max, all patrols"] <= 0.30
+    recoveries = [r["recoveries"] for r in rows]
+    assert sum(recoveries) <= 3 * len(rows) and max(recoveries) <= 8, recoveries
