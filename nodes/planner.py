@@ -49,6 +49,12 @@ class PlannerNode(Node):
     def __init__(self, stack: StackConfig, cfg: PlannerConfig, name: str = "planner") -> None:
         super().__init__(name, stack)
         self.cfg = cfg
+        # Before anything that may fail: close() reads the control inputs' ages, how old
+        # (node clock) the pose and the odometry were at each recent control step; faster
+        # than real time on a loaded machine, the figure that says whether the controller
+        # acts on where the robot is.
+        self._lock = threading.Lock()
+        self._ages: collections.deque[tuple[float, float]] = collections.deque(maxlen=3000)
         if cfg.ompl_seed is not None:
             seed_ompl(cfg.ompl_seed)
         try:
@@ -59,7 +65,6 @@ class PlannerNode(Node):
             self.close()
             raise ConfigError(f"{stack.source}: nodes.{name}: {exc}") from None
         self.nav = self.link.nav
-        self._lock = threading.Lock()
         self._events = NavEvents()
         # The localiser's pose carried to now by the odometry, as TF would compose it.
         self._tracker = PoseTracker()
@@ -78,10 +83,6 @@ class PlannerNode(Node):
         self.subscribe(keys.BASE_STATE, self.on_base_state, latched=True)
         self._docked: bool | None = None
         self._motors_cut: str | None = None
-        # How old (node clock) the pose and the odometry were at each recent control step:
-        # faster than real time on a loaded machine, the figure that says whether the
-        # controller acts on where the robot is.
-        self._ages: collections.deque[tuple[float, float]] = collections.deque(maxlen=3000)
         self.timer(self.nav.controller.control_period_s, self.control_step, "control")
 
     def _event(self, **kw: Any) -> None:

@@ -77,13 +77,13 @@ class DwaConfig:
             no more than a grid cell closer, are admissible: the robot creeps along the
             edge of a doorway rather than freezing in it, but not at a wall. Nearer than
             that already, rollouts that get no closer and stay outside the radius are.
-        escape_gain_m: inside the safety margin, or a noisy hit already inside the
-            radius (a shut door met late leaves the robot a centimetre from it), a
-            rollout no faster than the creep speed whose exact distance to the nearest
-            hit point never falls below where it starts, and ends at least this much
-            farther, is admissible: it leaves the contact. The grid's
-            cells are too coarse for so short a move, and without it the robot freezes
-            against the door until the patrol gives up. About the laser's range noise.
+        escape_gain_m: inside the safety margin, or with a noisy hit already inside
+            the radius (a door shut in front of the robot leaves it a centimetre from
+            the leaf), a rollout no faster than the creep speed whose exact distance to
+            the nearest hit point never falls below where it starts, and ends at least
+            this much farther, is admissible: it leaves the contact. The grid's cells
+            are too coarse to see so short a move, and turning on the spot alone never
+            frees a robot whose plan runs along the wall. About the laser's range noise.
         lookahead_m, min_lookahead_m: the carrot's distance along the plan; the shorter
             one when an obstacle is nearer than ``slow_clearance_m`` (a doorway), where a
             far carrot pulls the robot across the corner it is turning round.

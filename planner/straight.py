@@ -43,10 +43,10 @@ class StraightMoveConfig:
         speed_mps: cruise speed along the line (either direction).
         yaw_rate_radps: the fastest turn on the spot.
         min_yaw_rate_radps: the slowest turn on the spot. Turning on the spot is
-            ``heading_gain`` times the error between these two: a turn at full rate on
-            a pose that arrives some hundreds of milliseconds late (a loaded machine,
-            faster than real time) overshoots by that much times the rate, 25 degrees
-            in a live run, which put the corridor's wall in the undock's way.
+            ``heading_gain`` times the error, kept between these two: a turn steered by
+            a pose some hundreds of milliseconds old (a loaded machine, or faster than
+            real time) overshoots by the lag times the rate, 14 degrees for 0.5 s at
+            0.5 rad/s, enough to put the corridor's wall in an undock's way.
         position_tolerance_m, yaw_tolerance_rad: done within these of the goal.
         heading_gain: rad/s of turn per rad of heading error (plus the lateral term).
         lateral_gain: rad of heading correction per m off the line.
