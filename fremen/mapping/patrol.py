@@ -173,6 +173,10 @@ class PatrolMapperConfig:
             raise ValueError("max_usable_range_m must be > 0")
         if self.max_pose_age_s <= 0 or self.max_odom_age_s <= 0 or self.odom_buffer_s <= 0:
             raise ValueError("max_pose_age_s, max_odom_age_s and odom_buffer_s must be > 0")
+        if not 0.0 <= self.anchor_min_score <= 1.0:
+            # A match's score is a mean field value, in [0, 1]: above 1 no scan would
+            # ever be anchored, below 0 every match would be, however poor.
+            raise ValueError(f"anchor_min_score must be in [0, 1], not {self.anchor_min_score}")
 
 
 def map_to_odom(pose: npt.ArrayLike, odom: npt.ArrayLike) -> FloatArray:

@@ -271,3 +271,11 @@ def test_an_anchor_pins_the_map_to_the_fixed_walls() -> None:
 def test_an_anchor_must_match_its_geometry() -> None:
     with pytest.raises(ValueError, match="does not match"):
         _core().set_anchor(np.zeros((4, 4), dtype=bool), GEO)
+
+
+@pytest.mark.parametrize("score", [-0.1, 1.5, math.nan])
+def test_an_anchor_score_outside_what_a_match_can_score_is_refused(score: float) -> None:
+    with pytest.raises(ValueError, match="anchor_min_score"):
+        PatrolMapperConfig(anchor_min_score=score)
+    PatrolMapperConfig(anchor_min_score=0.0)
+    PatrolMapperConfig(anchor_min_score=1.0)
