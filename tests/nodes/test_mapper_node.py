@@ -191,9 +191,15 @@ def test_bootstrap_mode_builds_the_first_map(aces: Aces, aces_nodes) -> None:
     print(f"bootstrap: end drift {drift:.3f} m (odometry alone {odo_drift:.3f} m)")
     t_end = float(t[-1]) + 0.5
     feeder.state_pub.put(patrol_state(t_end, False))
-    for k in range(3):
+    # The stop and the odometry travel on different keys, so the odometry may be taken
+    # before the stop: it goes on, the robot standing still, until the map comes.
+    pm = None
+    for k in range(100):
         feeder.odom_pub.put(odom_msg(t_end + 0.2 * k, aces.odom[n - 1]))
-    pm = feeder.queues["patrol_map"].get(timeout=20)
+        with contextlib.suppress(queue.Empty):
+            pm = feeder.queues["patrol_map"].get(timeout=0.2)
+            break
+    assert pm is not None, "no patrol map 20 s after the stop"
     cells, res, origin, stamp = messages.grid_of(pm)
     assert cells.shape == geo.shape and stamp == pytest.approx(t_end)
     inner = cells[pad:-pad, pad:-pad]
