@@ -49,6 +49,7 @@ __all__ = [
     "MarkResult",
     "UnknownPolicy",
     "build_costmap",
+    "clear_scan",
     "inscribed_radius",
     "mark_scan",
     "probabilities_from_grid",
@@ -377,6 +378,62 @@ def mark_scan(
         inscribed_radius_m=costmap.inscribed_radius_m,
     )
     return MarkResult(new, marked, dropped)
+
+
+def clear_scan(
+    costmap: Costmap,
+    ranges_m: npt.ArrayLike,
+    angles_rad: npt.ArrayLike,
+    laser_pose: tuple[float, float, float],
+    range_min_m: float = 0.05,
+    range_max_m: float = 30.0,
+    margin_m: float = 0.1,
+) -> MarkResult:
+    """A copy of ``costmap`` with the free space the scan saw cleared, re-inflated.
+
+    Every cell a beam crossed, from the laser to ``margin_m`` short of its hit, is free:
+    the laser saw through it, whatever the map predicted there (a door that the
+    prediction shut but that stands open). A beam with no return within
+    ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up to ``range_max_m``.
+    The margin keeps cells next to a hit, where a grazing beam passes through the
+    edge of a wall, from being cleared by the laser's noise and the pose's error;
+    the hits themselves are :func:`mark_scan`'s job. ``laser_pose`` is the laser's pose
+    in the map frame, ``ranges_m``/``angles_rad`` the beams in its frame. NaN beams,
+    beams shorter than ``range_min_m`` and a non-finite pose are dropped and counted.
+    The costmap is rebuilt from its probabilities, with the cleared cells at 0, so a
+    cleared obstacle's inflation goes too; ``marked`` counts the beams used. Needs the
+    costmap's ``probability`` (as :func:`build_costmap` makes); without it nothing is
+    cleared. Obstacles marked from earlier scans are not kept.
+    """
+    r = np.asarray(ranges_m, dtype=float).ravel()
+    a = np.asarray(angles_rad, dtype=float).ravel()
+    if r.shape != a.shape:
+        raise CostmapError("ranges_m and angles_rad must have the same length")
+    lx, ly, lyaw = (float(v) for v in laser_pose)
+    if costmap.probability is None or not all(math.isfinite(v) for v in (lx, ly, lyaw)):
+        return MarkResult(costmap, 0, int(r.size))
+    with np.errstate(invalid="ignore"):
+        ok = ~np.isnan(r) & np.isfinite(a) & (r >= range_min_m)
+        reach = np.where(r >= range_max_m, range_max_m, r - margin_m)
+    used = int(ok.sum())
+    reach, a_ok = reach[ok], a[ok]
+    step = 0.5 * costmap.resolution_m
+    n = int(max(float(reach.max(initial=0.0)), 0.0) / step) + 1
+    d = np.arange(n) * step
+    # Beams x samples: the samples of a beam short of its reach are masked out.
+    along = d[None, :] <= reach[:, None]
+    ang = lyaw + a_ok
+    x = lx + np.cos(ang)[:, None] * d[None, :]
+    y = ly + np.sin(ang)[:, None] * d[None, :]
+    row, col, inside = costmap.world_to_cell(x[along], y[along])
+    p = costmap.probability.copy()
+    p[row[inside], col[inside]] = 0.0
+    cfg = costmap.config
+    rebuilt = build_costmap(
+        p, costmap.resolution_m, costmap.origin, cfg,
+        robot_radius_m=costmap.inscribed_radius_m - cfg.inscribed_margin_m,
+    )
+    return MarkResult(rebuilt, used, int(r.size) - used)
 
 
 def raycast(

@@ -17,13 +17,15 @@ frame, velocities in ``base_link``, times in seconds (any epoch; the node's cloc
 Sequencing:
 
 * **Planning** runs on the costmap from the predicted map; once the live scan has been
-  marked in (recovery ``REPLAN_WITH_SCAN``), on that marked costmap for the rest of the
-  goal. A new map rebuilds the base costmap and, while following, replans (not a
+  put in (recovery ``REPLAN_WITH_SCAN``: the free space it sees cleared, its hits
+  marked), on that costmap for the rest of the goal. A new map rebuilds the base costmap and, while following, replans (not a
   recovery; on failure the old plan is kept).
 * **Typed failures.** A first plan that fails with ``start_occupied``, ``goal_occupied``
   or ``no_path`` on the map fails the goal at once with that failure: the map says it
-  is impossible and moving about cannot change that. ``timeout``, and any planning
-  failure during recovery, moves on to the next recovery.
+  is impossible and moving about cannot change that. Before ``no_path`` the navigator
+  plans once more on the map with the scan's free space cleared and its hits marked
+  (not a recovery): a door predicted shut may be seen open. ``timeout``, and any
+  planning failure during recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
   closed door in the scan); turning on the spot to face the path is neither. Either starts the next recovery from
@@ -40,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.costmap import Costmap, mark_scan
+from planner.costmap import Costmap, clear_scan, mark_scan
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
 from planner.seams import (
@@ -117,6 +119,8 @@ class NavigatorConfig:
             within ``dock_tolerance_m`` of it is a move onto the charger, which ends on
             the contacts' report (:mod:`planner.straight`).
         dock_tolerance_m: see ``dock_pose``.
+        clear_margin_m: a look with the scan clears the cells its beams crossed up to
+            this far (m) short of their hits (:func:`planner.costmap.clear_scan`).
     """
 
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
@@ -129,8 +133,11 @@ class NavigatorConfig:
     robot_radius_m: float = 0.35
     dock_pose: Pose2D | None = None
     dock_tolerance_m: float = 0.1
+    clear_margin_m: float = 0.1
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.clear_margin_m) and self.clear_margin_m >= 0):
+            raise ValueError("clear_margin_m must be finite and >= 0")
         if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0 or \
                 not self.max_step_s > 0:
             raise ValueError("progress_time_allowance_s, blocked_timeout_s and max_step_s "
@@ -352,6 +359,19 @@ class Navigator:
             self._start_following(result, pose, inp.now_s)
             return 0.0, 0.0, result
         self._last_failure = result
+        if (result is NavFailure.NO_PATH and not self._in_recovery and self._marked is None
+                and inp.scan is not None):
+            # The prediction shuts every way, but it is a prediction: a door it expects
+            # shut may stand open in front of the robot. Plan once more on what the laser
+            # sees (not a recovery: nothing moves); only if that is shut too is the goal
+            # unreachable.
+            self._mark(pose, inp.scan)
+            result = self._try_plan(pose, inp.now_s)
+            if isinstance(result, Plan):
+                self._start_following(result, pose, inp.now_s)
+                self.message += ", through what the scan sees open"
+                return 0.0, 0.0, result
+            self._last_failure = result
         if not self._in_recovery and result in _FATAL_ON_MAP:
             return self._fail(result)
         if result is NavFailure.NO_PATH and self._marked is not None:
@@ -492,8 +512,9 @@ class Navigator:
         return self._recover(pose, inp)
 
     def _mark(self, pose: Pose2D, scan: Scan | None) -> None:
-        # What the laser sees now, on the predicted map: marks are never cleared, so
-        # accumulated ones would keep every place a person once stood lethal.
+        # What the laser sees now, on the predicted map: the free space it sees through
+        # cleared, then its hits marked. Each look starts from the predicted map, since
+        # accumulated marks would keep every place a person once stood lethal.
         assert self._costmap is not None
         base = self._costmap
         if scan is None:
@@ -502,9 +523,9 @@ class Navigator:
         lx, ly, lyaw = scan.laser_pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
         laser = (pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly, pose[2] + lyaw)
-        self._marked = mark_scan(
-            base, scan.ranges_m, scan.angles_rad, laser, scan.range_min_m, scan.range_max_m
-        ).costmap
+        beams = (scan.ranges_m, scan.angles_rad, laser, scan.range_min_m, scan.range_max_m)
+        seen = clear_scan(base, *beams, margin_m=self.config.clear_margin_m).costmap
+        self._marked = mark_scan(seen, *beams).costmap
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map

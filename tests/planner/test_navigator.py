@@ -178,6 +178,31 @@ def test_a_door_shut_on_the_only_way_fails_no_path_after_one_look() -> None:
     assert nav.recovery.counts == {RecoveryAction.REPLAN_WITH_SCAN: 1, RecoveryAction.WAIT: 1}
 
 
+def test_a_door_predicted_shut_but_seen_open_is_driven_through_without_a_recovery() -> None:
+    """The prediction shuts the only way (the map's door at x = 6), but the door stands
+    open in front of the robot: the plan on what the scan sees goes through it, with no
+    recovery, where the predicted map alone would fail ``no_path``."""
+    only_north = _grid()
+    only_north[0:15, 60:61] = 100
+    shut = only_north.copy()
+    shut[45:60, 60:61] = 100
+    start = (4.5, 5.25, 0.0)  # 1.5 m before the door, facing it
+    blind = _nav()
+    blind.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
+    blind.set_goal("door", GOAL, 0.0)
+    out = blind.step(NavInput(0.0, start))
+    assert out.state is NavState.FAILED and out.failure == NavFailure.NO_PATH.value
+    nav = _nav()
+    nav.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
+    nav.set_goal("door", GOAL, 0.0)
+    world = build_costmap(only_north, RES, (0.0, 0.0, 0.0), CM_CFG)
+    log = _drive(nav, world, start, steps=600)
+    final = log[-1][3]
+    assert final.state is NavState.SUCCEEDED, final.message
+    assert final.recoveries == 0 and nav.planning_failures == 1
+    assert all(world.is_free(x, y) for x, y, _, _ in log)
+
+
 def test_gives_up_as_stuck_when_nothing_helps() -> None:
     nav = _nav(recovery=RecoveryConfig(sequence=(RecoveryAction.WAIT,), cycles=1, wait_s=0.3))
     nav.set_costmap(_costmap())
