@@ -48,11 +48,14 @@ __all__ = [
     "CostmapError",
     "MarkResult",
     "UnknownPolicy",
+    "ScanCells",
     "build_costmap",
+    "clear_cells",
     "clear_scan",
     "inscribed_radius",
     "mark_scan",
     "probabilities_from_grid",
+    "scan_cells",
 ]
 
 LETHAL = 1.0
@@ -380,6 +383,88 @@ def mark_scan(
     return MarkResult(new, marked, dropped)
 
 
+@dataclass(frozen=True)
+class ScanCells:
+    """The cells a scan saw (:func:`scan_cells`): ``free`` those its beams crossed short
+    of their hits, ``hit`` those its returns landed in, both ``(H, W)`` like the
+    costmap; ``used``/``dropped`` count the beams."""
+
+    free: BoolArray
+    hit: BoolArray
+    used: int
+    dropped: int
+
+
+def scan_cells(
+    costmap: Costmap,
+    ranges_m: npt.ArrayLike,
+    angles_rad: npt.ArrayLike,
+    laser_pose: tuple[float, float, float],
+    range_min_m: float = 0.05,
+    range_max_m: float = 30.0,
+    margin_m: float = 0.1,
+) -> ScanCells:
+    """The cells of ``costmap``'s grid that a laser scan saw free and saw occupied.
+
+    A cell is free when a beam crossed it, from the laser to ``margin_m`` short of the
+    beam's hit: the laser saw through it, whatever the map predicted there (a door that
+    the prediction shut but that stands open). A beam with no return within
+    ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up to ``range_max_m``.
+    The margin keeps cells next to a hit, where a grazing beam passes the edge of a
+    wall, from being freed by the laser's noise and the pose's error. A cell with a
+    return in it is a hit and never free. ``laser_pose`` is the laser's pose in the map
+    frame, ``ranges_m``/``angles_rad`` the beams in its frame; NaN beams, beams shorter
+    than ``range_min_m`` and a non-finite pose are dropped and counted. Vectorised over
+    beams x samples (half-cell sampling).
+    """
+    r = np.asarray(ranges_m, dtype=float).ravel()
+    a = np.asarray(angles_rad, dtype=float).ravel()
+    if r.shape != a.shape:
+        raise CostmapError("ranges_m and angles_rad must have the same length")
+    free = np.zeros(costmap.shape, dtype=bool)
+    hit = np.zeros(costmap.shape, dtype=bool)
+    lx, ly, lyaw = (float(v) for v in laser_pose)
+    if not all(math.isfinite(v) for v in (lx, ly, lyaw)):
+        return ScanCells(free, hit, 0, int(r.size))
+    with np.errstate(invalid="ignore"):
+        ok = ~np.isnan(r) & np.isfinite(a) & (r >= range_min_m)
+        returned = ok & (r < range_max_m)
+        reach = np.where(r >= range_max_m, range_max_m, r - margin_m)
+    ang = lyaw + a
+    used = int(ok.sum())
+    step = 0.5 * costmap.resolution_m
+    n = int(max(float(reach[ok].max(initial=0.0)), 0.0) / step) + 1
+    d = np.arange(n) * step
+    # Beams x samples: the samples of a beam past its reach are masked out.
+    along = d[None, :] <= reach[ok][:, None]
+    x = lx + np.cos(ang[ok])[:, None] * d[None, :]
+    y = ly + np.sin(ang[ok])[:, None] * d[None, :]
+    row, col, inside = costmap.world_to_cell(x[along], y[along])
+    free[row[inside], col[inside]] = True
+    row, col, inside = costmap.world_to_cell(
+        lx + r[returned] * np.cos(ang[returned]), ly + r[returned] * np.sin(ang[returned]))
+    hit[row[inside], col[inside]] = True
+    free &= ~hit
+    return ScanCells(free, hit, used, int(r.size) - used)
+
+
+def clear_cells(costmap: Costmap, free: BoolArray) -> Costmap:
+    """A copy of ``costmap`` rebuilt with the cells of ``free`` (``(H, W)``) at
+    probability 0, so a cleared obstacle's inflation goes too. Needs the costmap's
+    ``probability`` (as :func:`build_costmap` makes); without it, or with nothing to
+    clear, the costmap itself. Obstacles marked by :func:`mark_scan` are not kept."""
+    if costmap.probability is None or not free.any():
+        return costmap
+    if free.shape != costmap.shape:
+        raise CostmapError(f"free has shape {free.shape}, the costmap {costmap.shape}")
+    p = np.where(free, 0.0, costmap.probability)
+    cfg = costmap.config
+    return build_costmap(
+        p, costmap.resolution_m, costmap.origin, cfg,
+        robot_radius_m=costmap.inscribed_radius_m - cfg.inscribed_margin_m,
+    )
+
+
 def clear_scan(
     costmap: Costmap,
     ranges_m: npt.ArrayLike,
@@ -389,51 +474,11 @@ def clear_scan(
     range_max_m: float = 30.0,
     margin_m: float = 0.1,
 ) -> MarkResult:
-    """A copy of ``costmap`` with the free space the scan saw cleared, re-inflated.
-
-    Every cell a beam crossed, from the laser to ``margin_m`` short of its hit, is free:
-    the laser saw through it, whatever the map predicted there (a door that the
-    prediction shut but that stands open). A beam with no return within
-    ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up to ``range_max_m``.
-    The margin keeps cells next to a hit, where a grazing beam passes through the
-    edge of a wall, from being cleared by the laser's noise and the pose's error;
-    the hits themselves are :func:`mark_scan`'s job. ``laser_pose`` is the laser's pose
-    in the map frame, ``ranges_m``/``angles_rad`` the beams in its frame. NaN beams,
-    beams shorter than ``range_min_m`` and a non-finite pose are dropped and counted.
-    The costmap is rebuilt from its probabilities, with the cleared cells at 0, so a
-    cleared obstacle's inflation goes too; ``marked`` counts the beams used. Needs the
-    costmap's ``probability`` (as :func:`build_costmap` makes); without it nothing is
-    cleared. Obstacles marked from earlier scans are not kept.
-    """
-    r = np.asarray(ranges_m, dtype=float).ravel()
-    a = np.asarray(angles_rad, dtype=float).ravel()
-    if r.shape != a.shape:
-        raise CostmapError("ranges_m and angles_rad must have the same length")
-    lx, ly, lyaw = (float(v) for v in laser_pose)
-    if costmap.probability is None or not all(math.isfinite(v) for v in (lx, ly, lyaw)):
-        return MarkResult(costmap, 0, int(r.size))
-    with np.errstate(invalid="ignore"):
-        ok = ~np.isnan(r) & np.isfinite(a) & (r >= range_min_m)
-        reach = np.where(r >= range_max_m, range_max_m, r - margin_m)
-    used = int(ok.sum())
-    reach, a_ok = reach[ok], a[ok]
-    step = 0.5 * costmap.resolution_m
-    n = int(max(float(reach.max(initial=0.0)), 0.0) / step) + 1
-    d = np.arange(n) * step
-    # Beams x samples: the samples of a beam short of its reach are masked out.
-    along = d[None, :] <= reach[:, None]
-    ang = lyaw + a_ok
-    x = lx + np.cos(ang)[:, None] * d[None, :]
-    y = ly + np.sin(ang)[:, None] * d[None, :]
-    row, col, inside = costmap.world_to_cell(x[along], y[along])
-    p = costmap.probability.copy()
-    p[row[inside], col[inside]] = 0.0
-    cfg = costmap.config
-    rebuilt = build_costmap(
-        p, costmap.resolution_m, costmap.origin, cfg,
-        robot_radius_m=costmap.inscribed_radius_m - cfg.inscribed_margin_m,
-    )
-    return MarkResult(rebuilt, used, int(r.size) - used)
+    """A copy of ``costmap`` with the free space the scan saw (:func:`scan_cells`)
+    cleared and re-inflated (:func:`clear_cells`); ``marked`` counts the beams used."""
+    cells = scan_cells(costmap, ranges_m, angles_rad, laser_pose, range_min_m,
+                       range_max_m, margin_m)
+    return MarkResult(clear_cells(costmap, cells.free), cells.used, cells.dropped)
 
 
 def raycast(

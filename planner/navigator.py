@@ -23,8 +23,9 @@ Sequencing:
 * **Typed failures.** A first plan that fails with ``start_occupied``, ``goal_occupied``
   or ``no_path`` on the map fails the goal at once with that failure: the map says it
   is impossible and moving about cannot change that. Before ``no_path`` the navigator
-  plans once more on the map with the scan's free space cleared and its hits marked
-  (not a recovery): a door predicted shut may be seen open. ``timeout``, and any
+  plans once more on the map with the free space that this scan and the looks of the
+  last ``seen_memory_s`` saw cleared, and this scan's hits marked (not a recovery): a
+  door predicted shut may be seen open. ``timeout``, and any
   planning failure during recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
@@ -42,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.costmap import Costmap, clear_scan, mark_scan
+from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
 from planner.seams import (
@@ -120,7 +121,10 @@ class NavigatorConfig:
             the contacts' report (:mod:`planner.straight`).
         dock_tolerance_m: see ``dock_pose``.
         clear_margin_m: a look with the scan clears the cells its beams crossed up to
-            this far (m) short of their hits (:func:`planner.costmap.clear_scan`).
+            this far (m) short of their hits (:func:`planner.costmap.scan_cells`).
+        seen_memory_s: a look clears what the looks of this long (s) before saw free,
+            over goals, unless seen occupied since: a robot in a room, its back to the
+            door it came through, still knows the door open.
     """
 
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
@@ -134,10 +138,13 @@ class NavigatorConfig:
     dock_pose: Pose2D | None = None
     dock_tolerance_m: float = 0.1
     clear_margin_m: float = 0.1
+    seen_memory_s: float = 600.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.clear_margin_m) and self.clear_margin_m >= 0):
             raise ValueError("clear_margin_m must be finite and >= 0")
+        if not self.seen_memory_s >= 0:
+            raise ValueError("seen_memory_s must be >= 0")
         if self.progress_time_allowance_s <= 0 or self.blocked_timeout_s <= 0 or \
                 not self.max_step_s > 0:
             raise ValueError("progress_time_allowance_s, blocked_timeout_s and max_step_s "
@@ -221,6 +228,10 @@ class Navigator:
         self._straight: StraightMove | None = None
         self._looked_again = False
         self._recover_next = False  # a bump: start the next recovery at the next step
+        # When each cell was last seen free (s; -inf: not seen, or seen occupied since),
+        # over goals, on the base costmap's grid (_seen_key).
+        self._seen_free_s: np.ndarray | None = None
+        self._seen_key: object = None
 
     # -- inputs ---------------------------------------------------------------------
 
@@ -365,7 +376,7 @@ class Navigator:
             # shut may stand open in front of the robot. Plan once more on what the laser
             # sees (not a recovery: nothing moves); only if that is shut too is the goal
             # unreachable.
-            self._mark(pose, inp.scan)
+            self._mark(pose, inp.scan, inp.now_s)
             result = self._try_plan(pose, inp.now_s)
             if isinstance(result, Plan):
                 self._start_following(result, pose, inp.now_s)
@@ -501,7 +512,7 @@ class Navigator:
         self.state = NavState.RECOVERING
         self.message = f"recovery {self.recovery.events}: {action.value}"
         if action is RecoveryAction.REPLAN_WITH_SCAN:
-            self._mark(pose, inp.scan)
+            self._mark(pose, inp.scan, inp.now_s)
             if not replan_now:
                 self._behaviour = None  # _recover replans on the next step
                 return 0.0, 0.0, None
@@ -511,10 +522,12 @@ class Navigator:
         self._behaviour.start(pose, inp.now_s)
         return self._recover(pose, inp)
 
-    def _mark(self, pose: Pose2D, scan: Scan | None) -> None:
-        # What the laser sees now, on the predicted map: the free space it sees through
-        # cleared, then its hits marked. Each look starts from the predicted map, since
-        # accumulated marks would keep every place a person once stood lethal.
+    def _mark(self, pose: Pose2D, scan: Scan | None, now_s: float) -> None:
+        # What the laser sees now, on the predicted map: the free space seen in the last
+        # seen_memory_s cleared (the doorway the robot came in by, now behind it and out
+        # of the laser's view), then this scan's hits marked. Marks are not kept from one
+        # look to the next: accumulated ones would keep every place a person once stood
+        # lethal.
         assert self._costmap is not None
         base = self._costmap
         if scan is None:
@@ -524,8 +537,17 @@ class Navigator:
         c, s = math.cos(pose[2]), math.sin(pose[2])
         laser = (pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly, pose[2] + lyaw)
         beams = (scan.ranges_m, scan.angles_rad, laser, scan.range_min_m, scan.range_max_m)
-        seen = clear_scan(base, *beams, margin_m=self.config.clear_margin_m).costmap
-        self._marked = mark_scan(seen, *beams).costmap
+        cells = scan_cells(base, *beams, margin_m=self.config.clear_margin_m)
+        key = (base.shape, base.resolution_m, base.origin)
+        if self._seen_free_s is None or self._seen_key != key:
+            self._seen_free_s = np.full(base.shape, -np.inf)
+            self._seen_key = key
+        seen = self._seen_free_s
+        seen[cells.free] = now_s
+        seen[cells.hit] = -np.inf
+        with np.errstate(invalid="ignore"):
+            recent = now_s - seen <= self.config.seen_memory_s
+        self._marked = mark_scan(clear_cells(base, recent), *beams).costmap
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map
@@ -549,6 +571,6 @@ class Navigator:
             return st.v_mps, st.w_radps, None
         self._behaviour = None
         # Replan from where the behaviour left the robot, with what it sees now.
-        self._mark(pose, inp.scan)
+        self._mark(pose, inp.scan, inp.now_s)
         self.state = NavState.PLANNING
         return self._plan_now(pose, inp)

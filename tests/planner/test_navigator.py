@@ -203,6 +203,36 @@ def test_a_door_predicted_shut_but_seen_open_is_driven_through_without_a_recover
     assert all(world.is_free(x, y) for x, y, _, _ in log)
 
 
+@pytest.mark.parametrize("memory_s", [600.0, 0.0])
+def test_the_door_it_came_through_stays_open_behind_it(memory_s: float) -> None:
+    """Through a door the prediction shuts, seen open, to a goal 2 m past it; the way
+    back lies through the door, now in the laser's blind sector behind the robot. The
+    free space the look saw on the way in, a few seconds ago, still clears it; with no
+    memory the robot is shut in by its own map."""
+    only_north = _grid()
+    only_north[0:15, 60:61] = 100
+    shut = only_north.copy()
+    shut[45:60, 60:61] = 100
+    world = build_costmap(only_north, RES, (0.0, 0.0, 0.0), CM_CFG)
+    nav = _nav(seen_memory_s=memory_s)
+    nav.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
+    nav.set_goal("in", (8.0, 5.25, 0.0), 0.0)
+    log = _drive(nav, world, (4.5, 5.25, 0.0), steps=600)
+    assert log[-1][3].state is NavState.SUCCEEDED, log[-1][3].message
+    x, y, yaw, _ = log[-1]
+    assert abs(math.remainder(yaw, 2 * math.pi)) < 0.5  # the door is behind it
+    t = len(log) * nav.controller.control_period_s
+    nav.set_goal("out", (4.5, 5.25, math.pi), t)
+    back = _drive(nav, world, (x, y, yaw), steps=600, t0=t)
+    final = back[-1][3]
+    if memory_s > 0:
+        assert final.state is NavState.SUCCEEDED and final.recoveries == 0, final.message
+        assert all(world.is_free(x, y) for x, y, _, _ in back)
+    else:
+        assert final.state is NavState.FAILED and final.failure == NavFailure.NO_PATH.value
+        assert final.recoveries == 0
+
+
 def test_gives_up_as_stuck_when_nothing_helps() -> None:
     nav = _nav(recovery=RecoveryConfig(sequence=(RecoveryAction.WAIT,), cycles=1, wait_s=0.3))
     nav.set_costmap(_costmap())
