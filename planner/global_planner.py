@@ -47,6 +47,7 @@ from ompl import geometric as og
 from ompl import util as ou
 from scipy import ndimage
 
+from planner.astar import AStarPlanner, AStarPlannerConfig
 from planner.costmap import LETHAL, Costmap
 from planner.robot import RobotModel
 from planner.seams import Plan, PlanFailed, PlanFailure
@@ -120,6 +121,12 @@ class OmplPlannerConfig:
             an avoidance or a person, nearer a wall than the costmap allows, though not
             into it) is planned from the nearest valid point within this distance; the
             plan begins with the short way out (0: fail ``start_occupied``).
+        grid_fallback_s: when the search finds nothing within ``time_budget_s`` though
+            start and goal share a free region, plan on the costmap's grid instead
+            (:mod:`planner.astar`, the same objective) for at most this long (s), and
+            keep that plan if it is valid as OMPL's would have to be; 0: fail
+            ``timeout``. Random sampling rarely hits a narrow passage: a doorway a cell
+            or two wider than the robot's lethal zone.
         ompl_log_level: debug | info | warn | error | none.
     """
 
@@ -138,6 +145,7 @@ class OmplPlannerConfig:
     waypoint_spacing_m: float = 0.1
     yaw_bins: int = 16
     start_escape_m: float = 0.3
+    grid_fallback_s: float = 1.0
     # OMPL warns on every informed-planner query that a Python objective has no
     # cost-to-go function (the bindings cannot accept one), so default to errors only.
     ompl_log_level: str = "error"
@@ -153,6 +161,8 @@ class OmplPlannerConfig:
             raise ValueError("yaw_bins must be >= 1")
         if self.start_escape_m < 0 or self.refine_min_restarts < 0:
             raise ValueError("start_escape_m and refine_min_restarts must be >= 0")
+        if not (math.isfinite(self.grid_fallback_s) and self.grid_fallback_s >= 0):
+            raise ValueError("grid_fallback_s must be finite and >= 0")
 
 
 _LOG_LEVELS = {
@@ -427,6 +437,7 @@ class _OmplProblem:
         self.robot = robot
         ou.setLogLevel(getattr(ou, _LOG_LEVELS.get(cfg.ompl_log_level, "LOG_WARN")))
         self._grid = _Grid(costmap)
+        self._grid_planner: AStarPlanner | None = None  # grid_fallback_s's, made when needed
         # 8-connected regions prove NO_PATH: a continuous path between two free cells
         # crosses only shared edges or corners of free cells.
         labels, _ = ndimage.label(costmap.free, structure=np.ones((3, 3), dtype=bool))
@@ -594,6 +605,9 @@ class _OmplProblem:
         ss.solve(first_ptc)
         t_first = time.perf_counter() - t0
         if not ss.haveExactSolutionPath():
+            on_grid = self._grid_plan(start, goal, t0) if cfg.grid_fallback_s > 0 else None
+            if on_grid is not None:
+                return on_grid
             return PlanFailed(PlanFailure.TIMEOUT, f"no solution within {cfg.time_budget_s:.3f} s")
         remaining = min(cfg.refine_time_s, cfg.time_budget_s - t_first)
         if cfg.planner is not PlannerType.RRT_CONNECT:
@@ -615,6 +629,23 @@ class _OmplProblem:
             planning_time_s=time.perf_counter() - t0,
             planner=cfg.planner.value,
         )
+
+    def _grid_plan(self, start: Pose2D, goal: Pose2D, t0: float) -> Plan | None:
+        """The grid's plan (``grid_fallback_s``) if it finds one that is valid here."""
+        cfg = self.config
+        if self._grid_planner is None:
+            self._grid_planner = AStarPlanner(
+                AStarPlannerConfig(cost_weight=cfg.cost_weight,
+                                   cost_sample_spacing_m=cfg.cost_sample_spacing_m,
+                                   waypoint_spacing_m=cfg.waypoint_spacing_m,
+                                   start_escape_m=0.0, time_budget_s=cfg.grid_fallback_s),
+                self.robot, self.costmap)
+        result = self._grid_planner.plan(start, goal)
+        if isinstance(result, PlanFailed) or not self.path_valid(result.waypoints):
+            return None
+        took = time.perf_counter() - t0
+        return replace(result, time_to_first_solution_s=took, planning_time_s=took,
+                       planner=f"astar, {cfg.planner.value} timed out")
 
     def _escape(self, start: Pose2D) -> Pose2D | None:
         """The centre of the valid cell nearest ``start`` within ``start_escape_m``

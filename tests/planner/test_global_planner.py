@@ -147,8 +147,41 @@ def test_timeout_with_a_tiny_budget() -> None:
         else:
             p[int(1.0 / RES) :, col - 1 : col + 1] = 1.0
     cm = build_costmap(p, RES)
-    gp = OmplPlanner(OmplPlannerConfig(time_budget_s=2e-5), costmap=cm)
+    gp = OmplPlanner(OmplPlannerConfig(time_budget_s=2e-5, grid_fallback_s=0.0), costmap=cm)
     assert _failure(gp, (0.75, 0.75, 0.0), (11.4, 0.75, 0.0)) is PlanFailure.TIMEOUT
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_a_doorway_one_cell_wider_than_the_lethal_zone_is_planned_on_the_grid(
+        fallback: bool) -> None:
+    """A wall across the room with a doorway whose free band for the robot's centre is
+    one cell wide: RRTConnect within a short budget rarely samples into it, the regions
+    say the far side is reachable, and the grid's plan goes through the doorway."""
+    p = _room(8.0, 6.0)
+    p[:, int(4.0 / RES) - 1:int(4.0 / RES) + 1] = 1.0
+    cm0 = build_costmap(p, RES)
+    r = cm0.inscribed_radius_m
+    # Obstacle cell centres 2 r + one cell apart: one cell column is farther than r
+    # from both.
+    lo = 3.0
+    hi_cell = int(lo / RES) + int(math.ceil(2 * r / RES)) + 1
+    p[int(lo / RES) + 1:hi_cell, int(4.0 / RES) - 1:int(4.0 / RES) + 1] = 0.0
+    cm = build_costmap(p, RES)
+    band = cm.free[:, int(4.0 / RES)]
+    assert 1 <= int(band.sum()) <= 2
+    gp = OmplPlanner(OmplPlannerConfig(time_budget_s=1e-4, refine_time_s=0.0,
+                                       grid_fallback_s=1.0 if fallback else 0.0), costmap=cm)
+    start, goal = (1.0, 1.0, 0.0), (7.0, 5.0, 0.0)
+    results = [gp.plan(start, goal, 0.0) for _ in range(5)]
+    if fallback:
+        for res in results:
+            assert isinstance(res, Plan), res
+            assert res.waypoints[0] == start and res.waypoints[-1] == goal
+            assert gp.path_valid(np.array(res.waypoints))
+        assert any(res.planner.startswith("astar") for res in results)
+    else:
+        assert any(isinstance(res, PlanFailed) and res.failure is PlanFailure.TIMEOUT
+                   for res in results)
 
 
 def test_se2_footprint_is_orientation_dependent() -> None:

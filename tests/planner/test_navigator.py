@@ -118,7 +118,7 @@ def test_typed_failures_on_the_map_fail_at_once(start, goal, split, failure) -> 
 
 def test_timeout_goes_through_recovery_then_fails_typed() -> None:
     nav = _nav(
-        planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
+        planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0, grid_fallback_s=0.0),
         recovery=RecoveryConfig(sequence=(RecoveryAction.REPLAN_WITH_SCAN,), cycles=1),
     )
     nav.set_costmap(_costmap())
