@@ -207,7 +207,8 @@ def test_typed_failures_are_reported(stack: StackConfig, peer: Peer, pose: Any, 
 
 def test_timeout_is_reported_after_a_counted_recovery(stack: StackConfig, peer: Peer) -> None:
     cfg = fast_config(
-        global_planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0),
+        global_planner=OmplPlannerConfig(time_budget_s=1e-6, refine_time_s=0.0,
+                                            grid_fallback_s=0.0),
         recovery=RecoveryConfig(sequence=(RecoveryAction.REPLAN_WITH_SCAN,), cycles=1),
     )
     node = start_node(stack, peer, cfg)
