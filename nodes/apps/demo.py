@@ -59,6 +59,7 @@ from nodes.runtime.node import ServiceError, call, free_tcp_port, wait_for_nodes
 from nodes.runtime.robot import load_robot
 from nodes.runtime.timebase import iso, parse_time
 from nodes.runtime.worldfile import default_world_path, load_world
+from planner.robot import RobotModel
 
 NS = "robot"
 RESOLUTION_M = 0.05
@@ -275,6 +276,55 @@ def prediction_errors(session: zenoh.Session, times: list[float], world: Any,
     return out
 
 
+def reachable(grid: npt.NDArray[np.int8], resolution_m: float, origin: tuple[float, float],
+              a_xy: tuple[float, float], b_xy: tuple[float, float], radius_m: float) -> bool:
+    """Whether a disc of ``radius_m`` can move from ``a_xy`` to ``b_xy`` (m, map frame)
+    on an OccupancyGrid ``grid`` (cell (0, 0)'s corner at ``origin``; 100 occupied, -1
+    unknown, both blocking): both centres in one 8-connected region of the cells farther
+    than ``radius_m`` from every blocking cell's centre."""
+    from scipy import ndimage
+
+    g = np.asarray(grid)
+    clear = ndimage.distance_transform_edt(~((g >= 100) | (g < 0))) * resolution_m > radius_m
+    labels, _ = ndimage.label(clear, structure=np.ones((3, 3), dtype=bool))
+    h, w = g.shape
+    cells = []
+    for x, y in (a_xy, b_xy):
+        c = int(math.floor((x - origin[0]) / resolution_m))
+        r = int(math.floor((y - origin[1]) / resolution_m))
+        if not (0 <= r < h and 0 <= c < w) or labels[r, c] == 0:
+            return False
+        cells.append(int(labels[r, c]))
+    return cells[0] == cells[1]
+
+
+def waypoint_outcomes(obs: StackObserver, world: Any, origin: tuple[float, float],
+                      shape: tuple[int, int], radius_m: float) -> list[dict[str, Any]]:
+    """Every patrol waypoint goal the observer saw end: reached, or failed and whether it
+    was reachable in the simulator's world (:func:`reachable`, from the robot's true
+    position) both when the goal was sent and when it failed. A waypoint reachable
+    throughout and missed is the stack's failure; one behind a door shut at either time
+    is not."""
+    out = []
+    for (gid, t0, x, y, _frame), end in obs.goal_outcomes():
+        if end is None or not any(math.hypot(x - w[0], y - w[1]) < 0.01 for w in WAYPOINTS):
+            continue
+        state, failure, recoveries, t1 = end
+        row: dict[str, Any] = {"goal_id": gid, "t": t0, "end": t1, "x": x, "y": y,
+                               "reached": state == 4, "failure": failure,
+                               "recoveries": recoveries, "reachable": True}
+        if state != 4:
+            for t in (t0, t1):
+                at = obs.truth_at(t)
+                truth = world.rasterise(t, RESOLUTION_M, origin, shape)
+                if at is None or not reachable(truth, RESOLUTION_M, origin, at, (x, y),
+                                               radius_m):
+                    row["reachable"] = False
+                    break
+        out.append(row)
+    return out
+
+
 def figure_png(session: zenoh.Session, path: Path, times: tuple[float, float], world: Any,
                origin: tuple[float, float], shape: tuple[int, int], utc_offset_s: float) -> None:
     """The paper's Fig. 2: predictions for an early morning and an afternoon (top) and the
@@ -346,13 +396,14 @@ def format_rows(rows: list[dict[str, Any]], utc_offset_s: float) -> str:
 
 
 def summary_figures(cfg: DemoConfig, rows: list[dict[str, Any]], obs: StackObserver,
-                    pred: dict[str, float]) -> list[Figure]:
+                    pred: dict[str, float],
+                    waypoints: list[dict[str, Any]] | None = None) -> list[Figure]:
     injected = {pid for pid, _ in cfg.inject_failure}
     normal = [r for r in rows if r["patrol"] not in injected]
     faulty = [r for r in rows if r["patrol"] in injected]
     all_err = np.concatenate([obs.errors_between(r["start"], r["end"]) for r in rows]) \
         if rows else np.zeros(0)
-    reachable_missed = sum(1 for r in rows if r["missed"] > 0)
+    missed = sum(1 for r in rows if r["missed"] > 0)
     figs = [
         Figure("patrols completed", float(len(rows)), "", f">= {cfg.patrols}"),
         Figure("localisation error p95, all patrols",
@@ -365,10 +416,21 @@ def summary_figures(cfg: DemoConfig, rows: list[dict[str, Any]], obs: StackObser
         Figure("normal patrol maps accepted",
                100.0 * float(np.mean([r["map_accepted"] for r in normal])) if normal else math.nan,
                "%", ">= 95"),
-        Figure("patrols with a waypoint missed", float(reachable_missed), "", "-"),
+        Figure("patrols with a waypoint missed", float(missed), "", "-"),
         Figure("achieved real-time factor while patrolling", obs.real_time_factor(), "x",
                ">= 10"),
     ]
+    if waypoints is not None:
+        shut = [w for w in waypoints if not w["reached"] and not w["reachable"]]
+        figs += [
+            Figure("waypoints missed though reachable",
+                   float(sum(1 for w in waypoints if not w["reached"] and w["reachable"])),
+                   "", "<= 0"),
+            Figure("waypoints missed behind a shut door", float(len(shut)), "", "-"),
+            # The navigator's design: one replan with the scan and one wait, then no_path.
+            Figure("recoveries before an unreachable waypoint failed, most",
+                   float(max((w["recoveries"] for w in shut), default=0)), "", "<= 2"),
+        ]
     if faulty:
         figs.append(Figure("injected failures rejected",
                            100.0 * float(np.mean([not r["map_accepted"] for r in faulty])), "%",
@@ -449,6 +511,7 @@ def run_demo(cfg: DemoConfig) -> int:
     wanted = [n for n in doc["nodes"]]
     wall0 = time.monotonic()
     rows: list[dict[str, Any]] = []
+    waypoints: list[dict[str, Any]] = []
     pred: dict[str, float] = {}
     progress = Progress()
     with running_stack(config, out / "stack.log") as proc:
@@ -483,7 +546,9 @@ def run_demo(cfg: DemoConfig) -> int:
                            world, origin, shape, utc)
             except ServiceError as exc:
                 print(f"fremen-nav demo: no predictions: {exc}", file=sys.stderr)
-            figures = summary_figures(cfg, rows, obs, pred)
+            radius = RobotModel.of(load_robot().footprint, load_robot().limits).radius_m
+            waypoints = waypoint_outcomes(obs, world, origin, shape, radius)
+            figures = summary_figures(cfg, rows, obs, pred, waypoints)
             figures += gate_calibration(cfg, obs, world, seed_yaml, start_s)
             obs.close()
         finally:
@@ -493,7 +558,8 @@ def run_demo(cfg: DemoConfig) -> int:
     print(format_table(f"fremen-nav demo: {len(rows)} patrols over {cfg.days} simulated days "
                        f"in {wall / 60:.1f} min", figures))
     summary = {"name": "demo", "days": cfg.days, "patrols_per_day": cfg.patrols_per_day,
-               "seed": cfg.seed, "wall_s": wall, "patrols": rows, "prediction": pred,
+               "seed": cfg.seed, "wall_s": wall, "patrols": rows, "waypoints": waypoints,
+               "prediction": pred,
                "figures": [f.__dict__ | {"met": f.met()} for f in figures]}
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
     print(f"wrote {out / 'summary.json'}" + (f", {out / 'demo.png'}" if pred else ""))

@@ -99,6 +99,10 @@ class StackObserver:
         self.reports: list[Any] = []
         self.events: list[Any] = []
         self.nav_failures: list[Any] = []
+        #: Every goal sent: (goal id, stamp s, x m, y m, frame), in order.
+        self.goals: list[tuple[str, float, float, float, str]] = []
+        #: Each goal's first terminal status: goal id -> (state, failure, recoveries, s).
+        self.goal_ends: dict[str, tuple[int, str, int, float]] = {}
         self.battery: float | None = None
         #: The patrol maps seen: (stamp s, cells (H, W) int8), in order.
         self.patrol_maps: list[tuple[float, npt.NDArray[np.int8]]] = []
@@ -119,6 +123,7 @@ class StackObserver:
                                        self._wrap(keys.NAV_STATUS, self._nav)),
             session.declare_subscriber(keys.BATTERY.key(ns),
                                        self._wrap(keys.BATTERY, self._battery)),
+            session.declare_subscriber(keys.GOAL.key(ns), self._wrap(keys.GOAL, self._goal)),
         ]
         self.decode_errors = 0
 
@@ -193,9 +198,18 @@ class StackObserver:
         self.events.append(msg)
 
     def _nav(self, msg: Any) -> None:
-        if int(msg.state) == 5 and (not self.nav_failures
-                                    or self.nav_failures[-1].goal_id != msg.goal_id):
+        state = int(msg.state)
+        if state == 5 and (not self.nav_failures
+                           or self.nav_failures[-1].goal_id != msg.goal_id):
             self.nav_failures.append(msg)
+        if state in (4, 5, 6) and str(msg.goal_id) not in self.goal_ends:
+            self.goal_ends[str(msg.goal_id)] = (state, str(msg.failure), int(msg.recoveries),
+                                                messages.stamp_to_s(msg.header.stamp))
+
+    def _goal(self, msg: Any) -> None:
+        p = msg.pose.position
+        self.goals.append((messages.goal_id_of(msg), messages.stamp_to_s(msg.header.stamp),
+                           float(p.x), float(p.y), str(msg.header.frame_id)))
 
     def _battery(self, msg: Any) -> None:
         self.battery = float(msg.percentage)
@@ -224,6 +238,22 @@ class StackObserver:
             pt, pxy = self._poses.arrays(t0, t1)
             gt, gxy = self._gt.arrays(t0 - 1.0, t1 + 1.0)
         return pose_errors(pt, pxy, gt, gxy)
+
+    def truth_at(self, t: float, max_gap_s: float = 1.0) -> tuple[float, float] | None:
+        """The ground-truth position (m, map frame) nearest in stamp to ``t``, if one lies
+        within ``max_gap_s``."""
+        with self._lock:
+            ts, xy = self._gt.arrays(t - max_gap_s, t + max_gap_s)
+        if ts.size == 0:
+            return None
+        k = int(np.argmin(np.abs(ts - t)))
+        return float(xy[k, 0]), float(xy[k, 1])
+
+    def goal_outcomes(self) -> list[tuple[tuple[str, float, float, float, str],
+                                          tuple[int, str, int, float] | None]]:
+        """Every goal with its first terminal status (None: none seen)."""
+        with self._lock:
+            return [(g, self.goal_ends.get(g[0])) for g in self.goals]
 
     def snapshot(self) -> tuple[list[PatrolWindow], list[Any], list[Any]]:
         with self._lock:

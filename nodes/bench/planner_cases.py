@@ -99,7 +99,8 @@ def run_planner_bench(
     angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
     results: list[Metric] = []
     for name, cm in maps:
-        planner = OmplPlanner(pcfg, costmap=cm)
+        # OMPL's own success: its grid fallback is the A* measured beside it.
+        planner = OmplPlanner(replace(pcfg, grid_fallback_s=0.0), costmap=cm)
         astar = AStarPlanner(acfg, costmap=cm)
         graph = gridsearch.build_graph(cm)
         pairs = _sample_pairs(cm, planner, rng, pairs_per_map, min_separation_m)

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import pytest
 
+from nodes.apps.demo import WAYPOINTS
 from tests.helpers import REPO
 
 pytestmark = pytest.mark.system
@@ -61,9 +62,16 @@ def test_the_live_loop_for_a_day(tmp_path: Path) -> None:
     assert all(r["docked"] for r in rows)
     verdicts = {r["patrol"]: (r["map_judged"], r["map_accepted"]) for r in rows}
     assert verdicts == {1: (True, True), 2: (True, False), 3: (True, True), 4: (True, True)}
-    # A waypoint is missed only when its room's door was shut (no_path), never from churn.
+    # A waypoint is missed only when its room's door was shut (no_path), never from churn:
+    # every one reachable in the simulator's world is reached, with office_a's door open
+    # on the first patrol though the floor plan draws it shut.
     recoveries = [r["recoveries"] for r in rows]
     assert sum(recoveries) <= 3 * len(rows) and max(recoveries) <= 8, rows
+    wps = summary["waypoints"]
+    assert len(wps) == 4 * len(WAYPOINTS), wps
+    assert fig["waypoints missed though reachable"]["value"] == 0, wps
+    assert fig["recoveries before an unreachable waypoint failed, most"]["value"] <= 2, wps
+    assert all(w["reached"] for w in wps[:len(WAYPOINTS)]), wps
     assert fig["achieved real-time factor while patrolling"]["value"] >= 9.0
     assert fig["FreMEn error / static error"]["value"] <= 1.1
     assert fig["FreMEn error / averaged error"]["value"] <= 1.1

@@ -54,6 +54,10 @@ def test_the_default_demo_for_a_week(tmp_path: Path) -> None:
     assert fig["gate: normal maps passed, held-out half"] >= 95.0
     for fault in ("0.3 m 0", "0.5 m 0", "1 m 0", "0 m 5", "0 m 10", "0 m 20", "0.5 m 10"):
         assert fig[f"gate: rejected, knocked {fault} deg"] == 100.0, fault
+    wps = summary["waypoints"]
+    assert len(wps) == 28 * 4, len(wps)
+    assert fig["waypoints missed though reachable"] == 0, [w for w in wps if not w["reached"]]
+    assert fig["recoveries before an unreachable waypoint failed, most"] <= 2
     # Not met, or met on one seed only: held above the README's figures.
     assert fig["localisation error p95, all patrols"] <= 0.13
     assert fig["localisation error max, all patrols"] <= 0.30
