@@ -47,8 +47,8 @@ __all__ = [
     "CostmapConfig",
     "CostmapError",
     "MarkResult",
-    "UnknownPolicy",
     "ScanCells",
+    "UnknownPolicy",
     "build_costmap",
     "clear_cells",
     "clear_scan",
@@ -430,6 +430,10 @@ def scan_cells(
         ok = ~np.isnan(r) & np.isfinite(a) & (r >= range_min_m)
         returned = ok & (r < range_max_m)
         reach = np.where(r >= range_max_m, range_max_m, r - margin_m)
+    # Past the map's diagonal every sample is off the map (and a range_max of inf in a
+    # malformed scan must not size the arrays).
+    h, w = costmap.shape
+    reach = np.minimum(reach, math.hypot(h, w) * costmap.resolution_m)
     ang = lyaw + a
     used = int(ok.sum())
     step = 0.5 * costmap.resolution_m

@@ -18,15 +18,16 @@ Sequencing:
 
 * **Planning** runs on the costmap from the predicted map; once the live scan has been
   put in (recovery ``REPLAN_WITH_SCAN``: the free space it sees cleared, its hits
-  marked), on that costmap for the rest of the goal. A new map rebuilds the base costmap and, while following, replans (not a
-  recovery; on failure the old plan is kept).
+  marked), on that costmap for the rest of the goal. A new map rebuilds the base
+  costmap and, while following, replans (not a recovery; on failure the old plan is
+  kept).
 * **Typed failures.** A first plan that fails with ``start_occupied``, ``goal_occupied``
   or ``no_path`` on the map fails the goal at once with that failure: the map says it
   is impossible and moving about cannot change that. Before ``no_path`` the navigator
   plans once more on the map with the free space that this scan and the looks of the
   last ``seen_memory_s`` saw cleared, and this scan's hits marked (not a recovery): a
-  door predicted shut may be seen open. ``timeout``, and any
-  planning failure during recovery, moves on to the next recovery.
+  door predicted shut may be seen open. ``timeout``, and any planning failure during
+  recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
   closed door in the scan); turning on the spot to face the path is neither. Either starts the next recovery from

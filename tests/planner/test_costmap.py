@@ -20,6 +20,7 @@ from planner.costmap import (
     clear_scan,
     mark_scan,
     probabilities_from_grid,
+    scan_cells,
 )
 
 RES = 0.05
@@ -203,3 +204,13 @@ def test_clear_scan_beams_without_a_return_clear_to_range_max() -> None:
     res = clear_scan(cm, [np.inf, 10.0], [0.0, 0.0], (1.0, 1.025, 0.0), range_max_m=2.0)
     assert res.marked == 2 and not res.costmap.obstacle.any()
     assert res.costmap.cost.max() == 0.0
+
+
+def test_scan_cells_of_a_scan_with_an_infinite_range_max_stop_at_the_map() -> None:
+    cm = build_costmap(np.zeros((20, 20), dtype=np.int8), RES)
+    cells = scan_cells(cm, [np.inf, 0.5, np.nan], [0.0, math.pi / 2, 0.0], (0.1, 0.1, 0.0),
+                       range_max_m=math.inf)
+    assert (cells.used, cells.dropped) == (2, 1)
+    assert cells.free[2, 2:].all()  # the beam east saw the row free to the map's edge
+    r, c, _ = cm.world_to_cell(0.1, 0.6)
+    assert cells.hit[int(r), int(c)] and not cells.free[int(r), int(c)]
