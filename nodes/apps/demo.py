@@ -44,6 +44,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 import zenoh
+from scipy import ndimage
 
 from fremen import mapio
 from fremen.gate import GateConfig
@@ -282,8 +283,6 @@ def reachable(grid: npt.NDArray[np.int8], resolution_m: float, origin: tuple[flo
     on an OccupancyGrid ``grid`` (cell (0, 0)'s corner at ``origin``; 100 occupied, -1
     unknown, both blocking): both centres in one 8-connected region of the cells farther
     than ``radius_m`` from every blocking cell's centre."""
-    from scipy import ndimage
-
     g = np.asarray(grid)
     clear = ndimage.distance_transform_edt(~((g >= 100) | (g < 0))) * resolution_m > radius_m
     labels, _ = ndimage.label(clear, structure=np.ones((3, 3), dtype=bool))
