@@ -51,7 +51,6 @@ __all__ = [
     "UnknownPolicy",
     "build_costmap",
     "clear_cells",
-    "clear_scan",
     "inscribed_radius",
     "mark_scan",
     "probabilities_from_grid",
@@ -467,22 +466,6 @@ def clear_cells(costmap: Costmap, free: BoolArray) -> Costmap:
         p, costmap.resolution_m, costmap.origin, cfg,
         robot_radius_m=costmap.inscribed_radius_m - cfg.inscribed_margin_m,
     )
-
-
-def clear_scan(
-    costmap: Costmap,
-    ranges_m: npt.ArrayLike,
-    angles_rad: npt.ArrayLike,
-    laser_pose: tuple[float, float, float],
-    range_min_m: float = 0.05,
-    range_max_m: float = 30.0,
-    margin_m: float = 0.1,
-) -> MarkResult:
-    """A copy of ``costmap`` with the free space the scan saw (:func:`scan_cells`)
-    cleared and re-inflated (:func:`clear_cells`); ``marked`` counts the beams used."""
-    cells = scan_cells(costmap, ranges_m, angles_rad, laser_pose, range_min_m,
-                       range_max_m, margin_m)
-    return MarkResult(clear_cells(costmap, cells.free), cells.used, cells.dropped)
 
 
 def raycast(

@@ -17,7 +17,7 @@ from planner.costmap import (
     CostmapError,
     UnknownPolicy,
     build_costmap,
-    clear_scan,
+    clear_cells,
     mark_scan,
     probabilities_from_grid,
     scan_cells,
@@ -163,7 +163,7 @@ def test_inscribed_radius_is_the_robots_plus_the_margin(radius: float, margin: f
             build_costmap(grid, 0.1, config=cfg, robot_radius_m=radius)
 
 
-def test_clear_scan_opens_what_the_laser_sees_through_and_keeps_the_rest() -> None:
+def test_clearing_a_scan_opens_what_the_laser_sees_through_and_keeps_the_rest() -> None:
     """A wall across the map at x = 2 m with a 1 m door (y 1..2) that the map has shut:
     beams through the doorway clear the door's cells and their inflation, so the two
     halves connect; the wall beside the door, hit by the other beams, stays, and so
@@ -180,30 +180,33 @@ def test_clear_scan_opens_what_the_laser_sees_through_and_keeps_the_rest() -> No
     through = (yh >= 1.0) & (yh < 2.0)
     ranges = np.where(through, 3.0 / np.cos(angles), 1.0 / np.cos(angles))
     ranges[0] = np.nan
-    res = clear_scan(cm, ranges, angles, laser)
-    assert res.dropped == 1 and res.marked == angles.size - 1
-    door = res.costmap.obstacle[22:38, 40]
+    cells = scan_cells(cm, ranges, angles, laser)
+    assert cells.dropped == 1 and cells.used == angles.size - 1
+    seen = clear_cells(cm, cells.free)
+    door = seen.obstacle[22:38, 40]
     assert not door.any() and cm.obstacle[22:38, 40].all()
     # The door's middle is passable for the robot's centre, the wall away from it is not.
-    assert bool(res.costmap.is_free(2.025, 1.5))
-    assert res.costmap.obstacle[:15, 40].all() and res.costmap.obstacle[45:, 40].all()
+    assert bool(seen.is_free(2.025, 1.5))
+    assert seen.obstacle[:15, 40].all() and seen.obstacle[45:, 40].all()
     assert not cm.is_free(2.025, 1.5)
     # Behind the wall the wedge of beams through the doorway is cleared, the rest not.
-    p = res.costmap.probability
+    p = seen.probability
+    assert p is not None
     assert (p[28:32, 41:78] == 0.0).all() and (p[28:32, 79] == 1.0).all()
     assert (p[:14, 41:50] == 1.0).all() and (p[46:, 41:50] == 1.0).all()
     # A non-finite laser pose clears nothing.
-    same = clear_scan(cm, ranges, angles, (math.nan, 0.0, 0.0))
-    assert same.costmap is cm and same.marked == 0
+    blind = scan_cells(cm, ranges, angles, (math.nan, 0.0, 0.0))
+    assert blind.used == 0 and clear_cells(cm, blind.free) is cm
 
 
-def test_clear_scan_beams_without_a_return_clear_to_range_max() -> None:
+def test_beams_without_a_return_clear_to_range_max() -> None:
     g = np.zeros((40, 80), dtype=np.int8)
     g[20, 30] = 100  # a chair the map predicts, 0.5 m ahead of the laser
     cm = build_costmap(g, RES)
-    res = clear_scan(cm, [np.inf, 10.0], [0.0, 0.0], (1.0, 1.025, 0.0), range_max_m=2.0)
-    assert res.marked == 2 and not res.costmap.obstacle.any()
-    assert res.costmap.cost.max() == 0.0
+    cells = scan_cells(cm, [np.inf, 10.0], [0.0, 0.0], (1.0, 1.025, 0.0), range_max_m=2.0)
+    seen = clear_cells(cm, cells.free)
+    assert cells.used == 2 and not seen.obstacle.any()
+    assert seen.cost.max() == 0.0
 
 
 def test_scan_cells_of_a_scan_with_an_infinite_range_max_stop_at_the_map() -> None:
