@@ -221,8 +221,15 @@ def test_patrol_mode_bad_input_and_the_laser_mount(nodes_for) -> None:
     feeder.state_pub.put(patrol_state(1.0, True))
     wait_until(lambda: mapper.core.mapping, what="mapping")
     feeder.odom_pub.put(odom_msg(1.0, np.zeros(3)))
-    feeder.scan_pub.put(scan_msg(1.0, scan))
-    wait_until(lambda: mapper.drops.counts["no_map"] == 1, what="no_map drop")
+    # The odometry and the scan travel on different keys: a loaded machine may deliver
+    # the scan first (a no_odom drop), so the scan goes again until the odometry is in
+    # and the missing map is what drops it.
+    for _ in range(20):
+        feeder.scan_pub.put(scan_msg(1.0, scan))
+        with contextlib.suppress(AssertionError):
+            wait_until(lambda: mapper.drops.counts["no_map"] >= 1, timeout_s=0.5)
+            break
+    assert mapper.drops.counts["no_map"] >= 1
     geo = MapGeometry((60, 100), 0.05, (-2.0, -1.5, 0.0))
     feeder.map_pub.put(messages.occupancy_grid(np.zeros(geo.shape, np.int8), geo.resolution_m,
                                                geo.origin, 1.0))
