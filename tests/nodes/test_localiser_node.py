@@ -213,6 +213,21 @@ def next_with_stamp(q: queue.Queue[Any], t: float, timeout_s: float = 5.0) -> An
             return msg
 
 
+def send_odom(feeder: Feeder, loc: LocaliserNode, t: float, pose: np.ndarray) -> None:
+    """Odometry at ``t``, waited for until the node has it.
+
+    A scan sent next travels on another key and may overtake it on a loaded machine by
+    more than the node's ``odom_wait_s``, and then be dropped as ``stale_odom``.
+    """
+    feeder.odom_pub.put(odom_msg(t, pose))
+
+    def arrived() -> bool:
+        last = loc.core.odom.latest()
+        return last is not None and last.t_s >= t - 1e-9
+
+    wait_until(arrived, what=f"odometry at {t} s")
+
+
 # ---------------------------------------------------------------------- tests
 @needs_aces
 def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, aces_nodes) -> None:
@@ -233,7 +248,7 @@ def test_tracks_corrected_poses_and_survives_a_map_swap(aces: Aces, aces_nodes) 
             feeder.map_pub.put(messages.occupancy_grid(grid2, g.resolution_m, g.origin, 2.0))
             wait_until(lambda: loc.core.maps_applied == 2, what="the swapped map")
         t = float(aces.t[i])
-        feeder.odom_pub.put(odom_msg(t, aces.odom[i]))
+        send_odom(feeder, loc, t, aces.odom[i])
         feeder.scan_pub.put(scan_msg(t, aces.scans[i]))
         est[i] = _pose_xyyaw(next_with_stamp(feeder.queues["pose"], t))
     err = np.hypot(*(est[:, :2] - aces.reference[:n, :2]).T)
@@ -260,7 +275,7 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
     scan = LaserScan.from_ranges(np.full(181, 2.0), angles[0], angles[1] - angles[0], 0.05, 10.0)
     # A scan before any map, garbage on the scan key, non-finite odometry.
-    feeder.odom_pub.put(odom_msg(1.0, np.zeros(3)))
+    send_odom(feeder, loc, 1.0, np.zeros(3))
     feeder.scan_pub.put(scan_msg(1.0, scan))
     wait_until(lambda: loc.drops.counts["no_map"] == 1, what="no_map drop")
     feeder.raw(keys.SCAN, b"\x00\x01\x00\x00garbage")
@@ -270,7 +285,7 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     # The map arrives, but there is neither an initial pose nor global localisation.
     feeder.map_pub.put(messages.occupancy_grid(grid, geo.resolution_m, geo.origin, 1.0))
     wait_until(lambda: loc.core.maps_applied == 1, what="map")
-    feeder.odom_pub.put(odom_msg(2.0, np.zeros(3)))
+    send_odom(feeder, loc, 2.0, np.zeros(3))
     feeder.scan_pub.put(scan_msg(2.0, scan))
     wait_until(lambda: loc.drops.counts["not_initialised"] == 1, what="not_initialised drop")
     # An initial pose in the wrong frame is refused; one in the map frame is used, with
@@ -287,7 +302,7 @@ def test_bad_input_is_counted_and_dropped(nodes_for) -> None:
     # A scan of NaNs only: its measurement is dropped, the node carries on.
     nan_scan = LaserScan.from_ranges(np.full(181, np.nan), angles[0], angles[1] - angles[0],
                                      0.05, 10.0)
-    feeder.odom_pub.put(odom_msg(3.0, np.zeros(3)))
+    send_odom(feeder, loc, 3.0, np.zeros(3))
     feeder.scan_pub.put(scan_msg(3.0, nan_scan))
     wait_until(lambda: loc.drops.counts["no_returns"] == 1, what="no_returns drop")
     feeder.scan_pub.put(scan_msg(3.0, scan))
@@ -321,7 +336,7 @@ def test_scans_project_through_the_robot_descriptions_laser_mount(nodes_for) -> 
     scan = room_scan(compose(base, np.array(loc.robot.laser.mount)))
     for i in range(10):
         t = 1.0 + 0.1 * i
-        feeder.odom_pub.put(odom_msg(t, np.zeros(3)))
+        send_odom(feeder, loc, t, np.zeros(3))
         feeder.scan_pub.put(scan_msg(t, scan))
         est = _pose_xyyaw(next_with_stamp(feeder.queues["pose"], t))
     assert math.hypot(*(est[:2] - base[:2])) < 0.04
