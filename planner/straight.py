@@ -50,6 +50,10 @@ class StraightMoveConfig:
         position_tolerance_m, yaw_tolerance_rad: done within these of the goal.
         heading_gain: rad/s of turn per rad of heading error (plus the lateral term).
         lateral_gain: rad of heading correction per m off the line.
+        dock_lateral_gain: the same onto the charger, whose axis the robot must meet
+            within the contacts' heading tolerance in the last half metre: from 8 cm
+            beside the axis and 0.4 m out, at 2 rad/m the robot seats 4 cm and 0.08 rad
+            off it, at 5 rad/m under 1 cm and 0.03 rad (the unicycle of the tests).
         realign_rad: driving, a heading further than this from the one the steering
             wants stops the robot to turn on the spot first: the forward clearance check
             sweeps along the heading, and a robot that faces the wall beside the line
@@ -64,7 +68,10 @@ class StraightMoveConfig:
             the controller's clock has caught up.
         slow_down_m: within this of the goal the speed falls linearly to a third.
         seat_m: after the charger first reports contact, the robot goes on this far
-            (slowly) to seat itself, rather than stop on the contacts' very edge.
+            (slowly) to seat itself, rather than stop on the contacts' very edge. It
+            stops there only while the contacts still report; a contact lost on the way
+            is looked for up to ``contact_search_m`` further, then the move fails
+            ``no_contact``.
         contact_search_m: a move onto the charger goes on this far past the line's end
             (slowly) looking for contact before it fails ``no_contact``.
     """
@@ -76,6 +83,7 @@ class StraightMoveConfig:
     yaw_tolerance_rad: float = 0.05
     heading_gain: float = 1.5
     lateral_gain: float = 2.0
+    dock_lateral_gain: float = 5.0
     realign_rad: float = 0.15
     max_lateral_error_m: float = 0.3
     clearance_m: float = 0.05
@@ -93,10 +101,10 @@ class StraightMoveConfig:
                 raise ValueError(f"{name} must be positive")
         if self.min_yaw_rate_radps > self.yaw_rate_radps:
             raise ValueError("min_yaw_rate_radps must not exceed yaw_rate_radps")
-        if min(self.lateral_gain, self.clearance_m, self.slow_down_m, self.seat_m,
-               self.contact_search_m) < 0:
-            raise ValueError("lateral_gain, clearance_m, slow_down_m, seat_m and "
-                             "contact_search_m must be >= 0")
+        if min(self.lateral_gain, self.dock_lateral_gain, self.clearance_m,
+               self.slow_down_m, self.seat_m, self.contact_search_m) < 0:
+            raise ValueError("lateral_gain, dock_lateral_gain, clearance_m, slow_down_m, "
+                             "seat_m and contact_search_m must be >= 0")
 
 
 class _Phase(enum.Enum):
@@ -131,8 +139,11 @@ class StraightMove:
         start, goal: poses (map frame).
         robot_radius_m: the round base's radius, for the forward clearance check.
         now_s: the time the move starts.
-        onto_charger: the goal is the dock pose: when the move starts off the charger and
-            the base reports its contacts, it ends on contact (see the module).
+        onto_charger: the goal is the dock pose: the line is the charger's axis (through
+            the goal, along its heading) rather than the line from ``start``, since the
+            contacts close only within the charger's heading tolerance; and when the
+            move starts off the charger and the base reports its contacts, it ends on
+            contact (see the module).
     """
 
     def __init__(self, config: StraightMoveConfig, start: Pose2D, goal: Pose2D,
@@ -148,6 +159,17 @@ class StraightMove:
         self._started_docked: bool | None = None
         self._contact_at: Pose2D | None = None
         dx, dy = goal[0] - start[0], goal[1] - start[1]
+        self._lateral_gain = config.lateral_gain
+        if onto_charger:
+            # Along the line from start, a start 8 cm beside the axis and 0.4 m short
+            # arrives 11 degrees askew: at the edge of the contacts' tolerance. So the
+            # line starts at start's projection on the axis, and the lateral
+            # correction steers the robot onto it.
+            c, s = math.cos(goal[2]), math.sin(goal[2])
+            travel = dx * c + dy * s
+            self.start = (goal[0] - travel * c, goal[1] - travel * s, start[2])
+            dx, dy = travel * c, travel * s
+            self._lateral_gain = config.dock_lateral_gain
         self.length_m = math.hypot(dx, dy)
         self.line_yaw = math.atan2(dy, dx) if self.length_m > 1e-9 else start[2]
         # Reverse when facing away from the goal saves a half turn on the spot.
@@ -171,6 +193,12 @@ class StraightMove:
 
     def _drive_yaw(self) -> float:
         return _wrap(self.line_yaw + (math.pi if self.reverse else 0.0))
+
+    def _steer_yaw(self, pose: Pose2D) -> float:
+        """The heading that steers back onto the line. The same correction serves both
+        directions: reversing, the robot moves opposite to its heading."""
+        _, across = self._along_and_across(pose)
+        return self._drive_yaw() - math.atan(self._lateral_gain * across)
 
     def _along_and_across(self, pose: Pose2D) -> tuple[float, float]:
         """Distance still to go along the line (m), and the signed offset left of it."""
@@ -209,31 +237,37 @@ class StraightMove:
         if self._contact_at is not None:
             moved = math.hypot(pose[0] - self._contact_at[0], pose[1] - self._contact_at[1])
             remaining, _ = self._along_and_across(pose)
-            if moved >= cfg.seat_m or remaining <= cfg.position_tolerance_m:
+            if docked and (moved >= cfg.seat_m or remaining <= cfg.position_tolerance_m):
                 self.phase = _Phase.DONE
                 return StraightStep(0.0, 0.0, done=True,
                                     message="docked: the charger reports contact")
+            if not docked and moved >= cfg.seat_m + cfg.contact_search_m:
+                return StraightStep(0.0, 0.0, failure="no_contact",
+                                    message=f"the charger's contact was lost within "
+                                            f"{moved:.2f} m of where it closed")
             speed = cfg.speed_mps / 3.0
-            return StraightStep(-speed if self.reverse else speed, 0.0,
-                                message="seating on the charger")
+            err = _wrap(self._steer_yaw(pose) - pose[2])
+            w = max(-cfg.yaw_rate_radps, min(cfg.yaw_rate_radps, cfg.heading_gain * err))
+            return StraightStep(-speed if self.reverse else speed, w,
+                                message="seating on the charger" if docked
+                                else "the charger's contact was lost: looking for it")
         if self.elapsed_s > cfg.timeout_s:
             return StraightStep(0.0, 0.0, failure="stuck",
                                 message=f"straight move not done in {cfg.timeout_s:.0f} s")
+        if self.phase in (_Phase.ALIGN, _Phase.DRIVE):
+            _, across = self._along_and_across(pose)
+            if abs(across) > cfg.max_lateral_error_m:
+                return StraightStep(0.0, 0.0, failure="stuck",
+                                    message=f"{abs(across):.2f} m off the straight line")
         if self.phase is _Phase.ALIGN:
-            err = _wrap(self._drive_yaw() - pose[2])
+            err = _wrap(self._steer_yaw(pose) - pose[2])
             if abs(err) <= cfg.yaw_tolerance_rad:
                 self.phase = _Phase.DRIVE
             else:
                 return StraightStep(0.0, self._turn(err), message="aligning with the line")
         if self.phase is _Phase.DRIVE:
-            remaining, across = self._along_and_across(pose)
-            if abs(across) > cfg.max_lateral_error_m:
-                return StraightStep(0.0, 0.0, failure="stuck",
-                                    message=f"{abs(across):.2f} m off the straight line")
-            # Steer back onto the line. The same heading correction serves both
-            # directions: reversing, the robot moves opposite to its heading.
-            want = self._drive_yaw() - math.atan(cfg.lateral_gain * across)
-            err = _wrap(want - pose[2])
+            remaining, _ = self._along_and_across(pose)
+            err = _wrap(self._steer_yaw(pose) - pose[2])
             if remaining <= cfg.position_tolerance_m:
                 self.phase = _Phase.SEARCH if self._seeks_contact(docked) else _Phase.TURN
             elif abs(err) > cfg.realign_rad:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -132,6 +133,65 @@ def test_docking_without_any_contact_fails_rather_than_counting_as_docked() -> N
     x, trace = _dock_with_contact_at(-10.0)
     assert trace[-1].failure == "no_contact" and not trace[-1].done
     assert 0.55 - CFG.contact_search_m - 0.02 <= x <= 0.55 - CFG.contact_search_m + 0.02
+
+
+def _on_charger(pose: tuple[float, float, float], dock: tuple[float, float, float]) -> bool:
+    """The simulated charger's contacts: within 0.1 m and 0.2 rad of the dock pose."""
+    return (math.hypot(pose[0] - dock[0], pose[1] - dock[1]) <= 0.1
+            and abs(math.remainder(pose[2] - dock[2], 2 * math.pi)) <= 0.2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-0.12, 0.12), st.floats(0.4, 0.7), st.floats(-0.1, 0.1))
+def test_docking_meets_the_chargers_axis_from_beside_it(lateral: float, out: float,
+                                                        heading_error: float) -> None:
+    # The pre-dock goal was reached some centimetres beside the charger's axis. Backing
+    # along the line from there, 8 cm beside it and 0.4 m out arrives 11 degrees askew,
+    # at the edge of what the contacts take: they close, and open again as it seats.
+    dock = (0.55, 9.75, 0.0)
+    start = (dock[0] + out, dock[1] + lateral, heading_error)
+    move = StraightMove(CFG, start, dock, 0.35, 0.0, onto_charger=True)
+    x, y, yaw = start
+    t, trace = 0.0, []
+    for _ in range(900):
+        s = move.step((x, y, yaw), t, docked=_on_charger((x, y, yaw), dock))
+        trace.append(s)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * math.cos(yaw) * DT
+        y += s.v_mps * math.sin(yaw) * DT
+        yaw = math.remainder(yaw + s.w_radps * DT, 2 * math.pi)
+        t += DT
+    assert trace[-1].done, trace[-1].message
+    assert _on_charger((x, y, yaw), dock)
+    assert abs(yaw) <= 0.08 and abs(y - dock[1]) <= 0.02
+    assert all(s.v_mps <= 0.0 for s in trace)
+
+
+def test_a_contact_lost_while_seating_is_looked_for_and_not_counted_as_docked() -> None:
+    move = StraightMove(CFG, (1.15, 9.75, 0.0), (0.55, 9.75, 0.0), 0.35, 0.0,
+                        onto_charger=True)
+    assert move.step((1.15, 9.75, 0.0), 0.0, docked=False).v_mps < 0
+    assert move.step((0.65, 9.75, 0.0), 1.0, docked=True).v_mps < 0
+    # Past the seating distance, with the contacts open again: not done, it goes on.
+    s = move.step((0.60, 9.75, 0.0), 1.5, docked=False)
+    assert not s.done and not s.failure and s.v_mps < 0 and "lost" in s.message
+    # They close again: done.
+    assert move.step((0.58, 9.75, 0.0), 2.0, docked=True).done
+    # They never close again: it fails, and the caller tries again.
+    move = StraightMove(CFG, (1.15, 9.75, 0.0), (0.55, 9.75, 0.0), 0.35, 0.0,
+                        onto_charger=True)
+    move.step((1.15, 9.75, 0.0), 0.0, docked=False)
+    move.step((0.65, 9.75, 0.0), 1.0, docked=True)
+    x, t, s = 0.65, 1.0, None
+    for _ in range(400):
+        t += DT
+        s = move.step((x, 9.75, 0.0), t, docked=False)
+        if s.done or s.failure:
+            break
+        x += s.v_mps * DT
+    assert s is not None and s.failure == "no_contact" and not s.done
+    assert 0.65 - x == pytest.approx(CFG.seat_m + CFG.contact_search_m, abs=0.02)
 
 
 def test_a_straight_move_elsewhere_arrives_without_contacts() -> None:
