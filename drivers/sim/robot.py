@@ -100,13 +100,18 @@ class SimulatedRobot:
         """
         dt = self.step_s
         self.segments = self.world.segments_at(self.t_s)
-        frames: list[tuple[int, bytes]] = []
+        # Each cycle's frames carry that cycle's time, as a bus's receive stamps would:
+        # faster than real time one call covers several 20 ms cycles, and stamped all
+        # at its end they would pair the first cycles' odometry with the last instant.
+        cycles: list[tuple[float, list[tuple[int, bytes]]]] = []
         n = 0
         while self.t_s + dt <= t_target_s + 1e-9 and n < max_steps:
-            frames.extend(self.base.step(self.segments, self.rng))
+            frames = self.base.step(self.segments, self.rng)
             n += 1
-        if self.can is not None and frames:
-            self.can.broadcast(frames, self.t_s)
+            if frames:
+                cycles.append((self.t_s, frames))
+        if self.can is not None and cycles:
+            self.can.broadcast_cycles(cycles)
         if self.t_s >= self.next_scan_t:
             self.render_scan()
             period = self.cfg.laser.scan_period_s

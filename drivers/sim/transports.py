@@ -305,6 +305,11 @@ class SocketcandServer(TcpServer[_CanClient]):
         """Send ``(can_id, data)`` frames, stamped ``t_s``, to every client in raw mode."""
         self._send_all([format_frame(i, d, t_s) for i, d in frames])
 
+    def broadcast_cycles(self, cycles: list[tuple[float, list[tuple[int, bytes]]]]) -> None:
+        """Send several bus cycles at once: ``(t_s, frames)`` each, every frame stamped
+        with its cycle's time."""
+        self._send_all([format_frame(i, d, t) for t, frames in cycles for i, d in frames])
+
 
 # ------------------------------------------------------------------ broadcast
 

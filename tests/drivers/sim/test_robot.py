@@ -100,3 +100,24 @@ def test_the_scan_interval_sends_one_scan_in_skip_plus_one() -> None:
         if sock is not None:
             sock.close()
         robot.close()
+
+
+def test_each_bus_cycle_is_stamped_with_its_own_time() -> None:
+    # Faster than real time one advance covers many 20 ms cycles; stamped all at its
+    # end, the first cycles' odometry would be paired with the last cycle's instant.
+    r = SimulatedRobot(box_sim(), serve=False, start_pose=Pose2D(3.0, 2.0, 0.0))
+    sent: list[tuple[float, list[tuple[int, bytes]]]] = []
+
+    class Bus:
+        def broadcast_cycles(self, cycles: list[tuple[float, list[tuple[int, bytes]]]]) -> None:
+            sent.extend(cycles)
+
+    r.can = Bus()  # type: ignore[assignment]
+    r.base.handle_frame(*CODEC.encode(VelocityCommand(0.4, 0.0, 1)))
+    t0 = r.t_s
+    r.advance_to(t0 + 0.1)
+    stamps = [t for t, _ in sent]
+    assert stamps == pytest.approx([t0 + 0.02 * (k + 1) for k in range(5)])
+    odom_id = CODEC.encode_odometry_pose(0.0, 0.0, 0.0)[0]
+    xs = [CODEC.decode(i, d).x for _, frames in sent for i, d in frames if i == odom_id]
+    assert len(xs) == 5 and list(xs) == sorted(xs) and xs[-1] > xs[0]
