@@ -357,7 +357,23 @@ def figure_png(session: zenoh.Session, path: Path, times: tuple[float, float], w
 
 
 # ---------------------------------------------------------------------- the run
-def patrol_rows(obs: StackObserver) -> list[dict[str, Any]]:
+def on_charger(obs: StackObserver, t: float) -> bool:
+    """Whether the robot truly stood on the charger's contacts at ``t`` (sim s): its
+    ground-truth pose within the robot description's dock tolerances. A patrol that
+    reports itself docked is checked against this, since the report trusts the
+    contacts' last word and the robot may have slid off them since."""
+    dock = load_robot().dock
+    p = obs.truth_pose_at(t)
+    if p is None:
+        return False
+    dyaw = math.remainder(p[2] - dock.pose[2], 2.0 * math.pi)
+    return (math.hypot(p[0] - dock.pose[0], p[1] - dock.pose[1]) <= dock.tolerance_m
+            and abs(dyaw) <= dock.yaw_tolerance_rad)
+
+
+def patrol_rows(obs: StackObserver, settle_s: float = 1.0) -> list[dict[str, Any]]:
+    """One row per patrol report. ``docked`` needs both the report's word and the robot
+    on the charger by ground truth ``settle_s`` after the patrol's end."""
     windows, reports, _ = obs.snapshot()
     rows = []
     for r in sorted(reports, key=lambda r: r.patrol_id):
@@ -374,7 +390,8 @@ def patrol_rows(obs: StackObserver) -> list[dict[str, Any]]:
             "poses": int(e.size),
             "map_judged": bool(r.patrol_map_judged), "map_accepted": bool(r.patrol_map_accepted),
             "map_score": float(r.patrol_map_score), "map_result": str(r.patrol_map_result),
-            "docked": bool(r.docked), "map_used": str(r.map_used),
+            "docked": bool(r.docked) and on_charger(obs, t1 + settle_s),
+            "docked_reported": bool(r.docked), "map_used": str(r.map_used),
         })
     return rows
 

@@ -11,6 +11,7 @@ here feeds back into the stack.
 from __future__ import annotations
 
 import bisect
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -64,15 +65,18 @@ class PatrolWindow:
 class _Series:
     t: list[float] = field(default_factory=list)
     xy: list[tuple[float, float]] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
 
-    def add(self, t: float, x: float, y: float) -> None:
+    def add(self, t: float, x: float, y: float, yaw: float = math.nan) -> None:
         if self.t and t < self.t[-1]:  # out of order: keep the series sorted
             i = bisect.bisect_right(self.t, t)
             self.t.insert(i, t)
             self.xy.insert(i, (x, y))
+            self.yaw.insert(i, yaw)
         else:
             self.t.append(t)
             self.xy.append((x, y))
+            self.yaw.append(yaw)
 
     def arrays(self, t0: float = -np.inf, t1: float = np.inf) -> tuple[FloatArray, FloatArray]:
         a = bisect.bisect_left(self.t, t0)
@@ -80,6 +84,15 @@ class _Series:
         t = np.asarray(self.t[a:b], dtype=float)
         xy = np.asarray(self.xy[a:b], dtype=float).reshape(-1, 2)
         return t, xy
+
+    def nearest(self, t: float, max_gap_s: float) -> tuple[float, float, float] | None:
+        """(x, y, yaw) of the sample nearest in stamp to ``t``, within ``max_gap_s``."""
+        a = bisect.bisect_left(self.t, t - max_gap_s)
+        b = bisect.bisect_right(self.t, t + max_gap_s)
+        if a >= b:
+            return None
+        k = min(range(a, b), key=lambda i: abs(self.t[i] - t))
+        return self.xy[k][0], self.xy[k][1], self.yaw[k]
 
 
 class StackObserver:
@@ -149,7 +162,8 @@ class StackObserver:
 
     def _truth(self, msg: Any) -> None:
         p = msg.pose.position
-        self._gt.add(messages.stamp_to_s(msg.header.stamp), float(p.x), float(p.y))
+        self._gt.add(messages.stamp_to_s(msg.header.stamp), float(p.x), float(p.y),
+                     messages.yaw_of(msg.pose.orientation))
 
     def _pose(self, msg: Any) -> None:
         p = msg.pose.pose.position
@@ -242,12 +256,14 @@ class StackObserver:
     def truth_at(self, t: float, max_gap_s: float = 1.0) -> tuple[float, float] | None:
         """The ground-truth position (m, map frame) nearest in stamp to ``t``, if one lies
         within ``max_gap_s``."""
+        p = self.truth_pose_at(t, max_gap_s)
+        return None if p is None else (p[0], p[1])
+
+    def truth_pose_at(self, t: float, max_gap_s: float = 1.0) -> tuple[float, float, float] | None:
+        """The ground-truth pose (x m, y m, yaw rad; map frame) nearest in stamp to
+        ``t``, if one lies within ``max_gap_s``."""
         with self._lock:
-            ts, xy = self._gt.arrays(t - max_gap_s, t + max_gap_s)
-        if ts.size == 0:
-            return None
-        k = int(np.argmin(np.abs(ts - t)))
-        return float(xy[k, 0]), float(xy[k, 1])
+            return self._gt.nearest(t, max_gap_s)
 
     def goal_outcomes(self) -> list[tuple[tuple[str, float, float, float, str],
                                           tuple[int, str, int, float] | None]]:

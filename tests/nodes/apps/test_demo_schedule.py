@@ -3,6 +3,7 @@ check (a missed waypoint is the stack's failure only if the robot could get ther
 
 from __future__ import annotations
 
+import math
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 from nodes.apps.demo import (
     WAYPOINTS,
     DemoConfig,
+    on_charger,
     reachable,
     schedule_end_s,
     summary_figures,
@@ -101,3 +103,24 @@ def test_a_missed_waypoint_counts_against_the_stack_only_if_it_was_reachable() -
     assert figs["waypoints missed though reachable"].met() is False
     assert figs["waypoints missed behind a shut door"].value == 2.0
     assert figs["recoveries before an unreachable waypoint failed, most"].value == 2.0
+
+
+class _Truth:
+    """An observer whose ground truth is one pose at every time."""
+
+    def __init__(self, pose: tuple[float, float, float] | None) -> None:
+        self.pose = pose
+
+    def truth_pose_at(self, t: float, max_gap_s: float = 1.0):
+        return self.pose
+
+
+def test_docked_means_on_the_charger_by_ground_truth() -> None:
+    # The robot description's dock: (0.55, 9.75, 0), within 0.1 m and 0.2 rad.
+    assert on_charger(_Truth((0.57, 9.76, 0.05)), 0.0)
+    # A seed-1 run's patrol ended "docked" 2 cm from the dock pose but 0.2003 rad
+    # askew, where the contacts had opened again.
+    assert not on_charger(_Truth((0.574, 9.750, -0.2003)), 0.0)
+    assert not on_charger(_Truth((0.70, 9.75, 0.0)), 0.0)
+    assert not on_charger(_Truth((0.55, 9.75, math.pi)), 0.0)
+    assert not on_charger(_Truth(None), 0.0)  # no ground truth: not shown docked
