@@ -57,7 +57,7 @@ from nodes.runtime import keys, messages, registry
 from nodes.runtime.config import ZenohConfig
 from nodes.runtime.lifeline import child_env, stop_child
 from nodes.runtime.node import ServiceError, call, free_tcp_port, wait_for_nodes, zenoh_config
-from nodes.runtime.robot import load_robot
+from nodes.runtime.robot import Dock, load_robot
 from nodes.runtime.timebase import iso, parse_time
 from nodes.runtime.worldfile import default_world_path, load_world
 from planner.robot import RobotModel
@@ -357,12 +357,13 @@ def figure_png(session: zenoh.Session, path: Path, times: tuple[float, float], w
 
 
 # ---------------------------------------------------------------------- the run
-def on_charger(obs: StackObserver, t: float) -> bool:
+def on_charger(obs: StackObserver, t: float, dock: Dock | None = None) -> bool:
     """Whether the robot truly stood on the charger's contacts at ``t`` (sim s): its
     ground-truth pose within the robot description's dock tolerances. A patrol that
     reports itself docked is checked against this, since the report trusts the
-    contacts' last word and the robot may have slid off them since."""
-    dock = load_robot().dock
+    contacts' last word and the robot may have slid off them since. ``dock``: the
+    robot description's (default: the default robot's)."""
+    dock = dock or load_robot().dock
     p = obs.truth_pose_at(t)
     if p is None:
         return False
@@ -375,6 +376,7 @@ def patrol_rows(obs: StackObserver, settle_s: float = 1.0) -> list[dict[str, Any
     """One row per patrol report. ``docked`` needs both the report's word and the robot
     on the charger by ground truth ``settle_s`` after the patrol's end."""
     windows, reports, _ = obs.snapshot()
+    dock = load_robot().dock
     rows = []
     for r in sorted(reports, key=lambda r: r.patrol_id):
         t0, t1 = messages.stamp_to_s(r.start), messages.stamp_to_s(r.end)
@@ -390,7 +392,7 @@ def patrol_rows(obs: StackObserver, settle_s: float = 1.0) -> list[dict[str, Any
             "poses": int(e.size),
             "map_judged": bool(r.patrol_map_judged), "map_accepted": bool(r.patrol_map_accepted),
             "map_score": float(r.patrol_map_score), "map_result": str(r.patrol_map_result),
-            "docked": bool(r.docked) and on_charger(obs, t1 + settle_s),
+            "docked": bool(r.docked) and on_charger(obs, t1 + settle_s, dock),
             "docked_reported": bool(r.docked), "map_used": str(r.map_used),
         })
     return rows

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -17,12 +18,17 @@ CFG = StraightMoveConfig()
 
 
 def drive(move: StraightMove, pose: tuple[float, float, float], scan: Scan | None = None,
-          steps: int = 600) -> tuple[tuple[float, float, float], list, float]:
+          steps: int = 600,
+          contacts: Callable[[tuple[float, float, float]], bool] | None = None,
+          ) -> tuple[tuple[float, float, float], list, float]:
+    """Unicycle kinematics under the move; ``contacts`` gives the charger's report at a
+    pose (None: the base reports none)."""
     x, y, yaw = pose
     t = 0.0
     trace = []
     for _ in range(steps):
-        s = move.step((x, y, yaw), t, scan)
+        docked = None if contacts is None else contacts((x, y, yaw))
+        s = move.step((x, y, yaw), t, scan, docked)
         trace.append(s)
         if s.done or s.failure:
             break
@@ -151,17 +157,8 @@ def test_docking_meets_the_chargers_axis_from_beside_it(lateral: float, out: flo
     dock = (0.55, 9.75, 0.0)
     start = (dock[0] + out, dock[1] + lateral, heading_error)
     move = StraightMove(CFG, start, dock, 0.35, 0.0, onto_charger=True)
-    x, y, yaw = start
-    t, trace = 0.0, []
-    for _ in range(900):
-        s = move.step((x, y, yaw), t, docked=_on_charger((x, y, yaw), dock))
-        trace.append(s)
-        if s.done or s.failure:
-            break
-        x += s.v_mps * math.cos(yaw) * DT
-        y += s.v_mps * math.sin(yaw) * DT
-        yaw = math.remainder(yaw + s.w_radps * DT, 2 * math.pi)
-        t += DT
+    (x, y, yaw), trace, _ = drive(move, start, steps=900,
+                                  contacts=lambda p: _on_charger(p, dock))
     assert trace[-1].done, trace[-1].message
     assert _on_charger((x, y, yaw), dock)
     assert abs(yaw) <= 0.08 and abs(y - dock[1]) <= 0.02
