@@ -25,7 +25,11 @@ The fixed walls pin the map down across a corridor and in heading, and along it 
 a door frame, a cupboard side or a corridor's end is in view; along a featureless stretch
 the scores are flat and the match keeps the localiser's pose (``prior_weight``). A window
 of ±0.15 m and ±2° corrects the localiser's normal error but not a localisation failure
-(such a map is still misregistered, and the gate rejects it).
+(such a map is still misregistered, and the gate rejects it). Furniture put for good
+along a wall is not in the fixed structure: its front matches the wall behind it as well
+as the opposite wall matches itself, and anchoring to the front would draw the corridor
+twice, a cabinet's depth apart. Such a match has two separate peaks and is refused
+(``ambiguity_ratio``): the scan keeps the localiser's pose.
 
 Bootstrap mode. For the very first map, when there is no grid yet: odometry plus
 correlative scan matching (:class:`fremen.mapping.BootstrapMapper`) on a configured
@@ -92,7 +96,8 @@ def _align_default() -> ScanMatchConfig:
 def _anchor_default() -> ScanMatchConfig:
     return ScanMatchConfig(search_xy_m=0.15, search_yaw_rad=math.radians(2.0),
                            yaw_step_rad=math.radians(0.5), sigma_m=0.05, max_points=120,
-                           min_points=20, min_map_cells=50, fine_steps=2, prior_weight=0.02)
+                           min_points=20, min_map_cells=50, fine_steps=2, prior_weight=0.02,
+                           ambiguity_ratio=0.7)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from fremen.localisation.common import (
     FloatArray,
@@ -63,6 +64,17 @@ class ScanMatchConfig:
             (a straight corridor's axis) the scores are flat up to the raster's ripple,
             and without a prior the ripple would choose; a small weight keeps the
             prediction there and moves it only where the map says so.
+        ambiguity_ratio: 0 turns the test off. Otherwise a match is refused (no
+            correction) when a second peak of the translation scores, at least
+            ``ambiguity_min_sep_m`` from the best and across a valley below
+            ``ambiguity_valley`` × its own score, reaches this share of the best. New
+            furniture along a wall the field does not hold (a cabinet row in front of a
+            corridor wall) makes such a second peak: its front matches the wall behind it
+            as well as the opposite wall matches itself, and picking either one puts half
+            the scan a cabinet's depth off. A straight corridor's axis is a ridge, not
+            two peaks, and keeps its correction.
+        ambiguity_valley: see ``ambiguity_ratio``.
+        ambiguity_min_sep_m: see ``ambiguity_ratio``.
     """
 
     search_xy_m: float = 0.25
@@ -75,6 +87,9 @@ class ScanMatchConfig:
     occupied_log_odds: float = 0.5
     fine_steps: int = 4
     prior_weight: float = 0.0
+    ambiguity_ratio: float = 0.0
+    ambiguity_valley: float = 0.5
+    ambiguity_min_sep_m: float = 0.1
 
     def __post_init__(self) -> None:
         if not (self.search_xy_m >= 0 and self.search_yaw_rad >= 0):
@@ -85,6 +100,10 @@ class ScanMatchConfig:
             raise ValueError("yaw_step_rad and sigma_m must be > 0")
         if self.max_points < 1 or self.min_points < 1:
             raise ValueError("max_points and min_points must be >= 1")
+        if not (0.0 <= self.ambiguity_ratio <= 1.0 and 0.0 <= self.ambiguity_valley <= 1.0
+                and self.ambiguity_min_sep_m >= 0.0):
+            raise ValueError("ambiguity_ratio and ambiguity_valley must be in [0, 1], "
+                             "ambiguity_min_sep_m >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -286,6 +305,10 @@ def _match(
     n_yaw = math.ceil(cfg.search_yaw_rad / cfg.yaw_step_rad)
     dyaw = np.arange(-n_yaw, n_yaw + 1, dtype=np.float64) * cfg.yaw_step_rad
     sc = _score(fieldv, pts_cells, local, dxy, dyaw, bilinear=False)
+    if cfg.ambiguity_ratio > 0.0 and _ambiguous(
+        sc.max(axis=0).reshape(lin.size, lin.size), cfg, res
+    ):
+        return MatchResult(pred, float(sc.max()), False, "ambiguous: two separate peaks")
     sc -= _prior(cfg, res, dxy, dyaw)
     ti, di = np.unravel_index(int(np.argmax(sc)), sc.shape)
     off = np.array([dxy[di, 0], dxy[di, 1], dyaw[ti]])
@@ -306,6 +329,27 @@ def _match(
         [ox + co * gx - so * gy, oy + so * gx + co * gy, float(wrap_angle(g[2] + oyaw))]
     )
     return MatchResult(pose, float(score[ti, di]), True)
+
+
+def _ambiguous(surface: FloatArray, cfg: ScanMatchConfig, res: float) -> bool:
+    """Whether the (N, N) translation scores (best over yaw) have a second peak: a local
+    maximum ``ambiguity_min_sep_m`` or more from the best, scoring at least
+    ``ambiguity_ratio`` × the best, with the scores along the straight line between
+    the two dipping below ``ambiguity_valley`` × its own."""
+    best_i, best_j = np.unravel_index(int(np.argmax(surface)), surface.shape)
+    top = float(surface[best_i, best_j])
+    if top <= 0.0:
+        return False
+    peaks = surface == ndimage.maximum_filter(surface, size=3, mode="constant", cval=-np.inf)
+    ii, jj = np.nonzero(peaks & (surface >= cfg.ambiguity_ratio * top))
+    far = np.hypot(ii - best_i, jj - best_j) * res >= cfg.ambiguity_min_sep_m - 1e-9
+    for i, j in zip(ii[far], jj[far], strict=True):
+        n = int(max(abs(i - best_i), abs(j - best_j))) + 1
+        li = np.rint(np.linspace(best_i, i, n)).astype(np.intp)
+        lj = np.rint(np.linspace(best_j, j, n)).astype(np.intp)
+        if float(surface[li, lj].min()) < cfg.ambiguity_valley * float(surface[i, j]):
+            return True
+    return False
 
 
 def _prior(cfg: ScanMatchConfig, res: float, dxy: FloatArray, dyaw: FloatArray) -> FloatArray:

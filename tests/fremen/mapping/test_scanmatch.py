@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -181,3 +182,47 @@ def test_an_anchor_field_refuses_a_mismatch() -> None:
     fld = anchor_field(room_grid() == 100, geo, 0.1)
     with pytest.raises(ValueError, match="sigma_m"):
         match_scan_to_field(fld, room_scan(np.array([3.0, 3.0, 0.0])), [3.0, 3.0, 0.0], ANCHOR)
+
+
+AMBIGUITY = replace(ANCHOR, ambiguity_ratio=0.7)
+
+
+def test_a_cabinet_row_along_a_wall_makes_the_match_ambiguous() -> None:
+    """New furniture 0.25 m in front of the north wall, which the fixed structure lacks:
+    its front matches the wall behind it, the south wall (open doorways every 3 m)
+    matches itself, and a prediction between the two is pulled onto the front."""
+    grid, geo = _corridor(door=False)
+    world = grid.copy()
+    world[35, 160:440] = 100  # y = 1.75 m, x = 8-22 m: 0.25 m in front of the wall
+    for x0 in range(200, 440, 60):
+        world[10, x0:x0 + 30] = 0  # 1.5 m doorways, open
+    truth = np.array([15.0, 1.1, 0.0])
+    scan = _scan_of(world, truth)
+    fld = anchor_field(grid == 100, geo, ANCHOR.sigma_m)
+    pred = truth + np.array([0.0, 0.12, 0.0])
+    plain = match_scan_to_field(fld, scan, pred, ANCHOR)
+    assert plain.matched and abs(plain.pose[1] - truth[1]) > 0.1  # half the scan off
+    res = match_scan_to_field(fld, scan, pred, AMBIGUITY)
+    assert not res.matched and "ambiguous" in res.reason
+    np.testing.assert_array_equal(res.pose, pred)
+
+
+@pytest.mark.parametrize("door", [False, True])
+def test_a_corridor_is_not_ambiguous(door: bool) -> None:
+    grid, geo = _corridor(door=door)
+    truth = np.array([15.3, 1.2, 0.0])
+    scan = _scan_of(grid, truth)
+    fld = anchor_field(grid == 100, geo, ANCHOR.sigma_m)
+    for off in ([0.1, -0.05, math.radians(-1.0)], [-0.12, 0.1, 0.0], [0.0, -0.12, 0.0]):
+        pred = truth + np.array(off)
+        a = match_scan_to_field(fld, scan, pred, ANCHOR)
+        b = match_scan_to_field(fld, scan, pred, AMBIGUITY)
+        assert b.matched, (off, b.reason)
+        np.testing.assert_allclose(a.pose, b.pose)
+
+
+def test_the_ambiguity_settings_are_checked() -> None:
+    for bad in ({"ambiguity_ratio": 1.5}, {"ambiguity_valley": -0.1},
+                {"ambiguity_min_sep_m": -1.0}):
+        with pytest.raises(ValueError, match="ambiguity"):
+            ScanMatchConfig(**bad)  # type: ignore[arg-type]
