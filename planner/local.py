@@ -91,6 +91,8 @@ class DwaConfig:
         path_weight, progress_weight, heading_weight, clearance_weight, speed_weight,
             map_cost_weight: the scoring terms.
         goal_xy_tolerance_m, goal_yaw_tolerance_rad: goal reached within these.
+        goal_xy_hysteresis_m: once within ``goal_xy_tolerance_m`` of a goal, its position
+            stays reached up to this much farther (:class:`GoalChecker`).
         rotate_gain: rad/s per rad of yaw error when turning on the spot.
         turn_in_place_rad: blocked, still, and the carrot this far off the heading:
             turn towards it on the spot.
@@ -126,6 +128,7 @@ class DwaConfig:
     map_cost_weight: float = 0.5
     goal_xy_tolerance_m: float = 0.2
     goal_yaw_tolerance_rad: float = 0.2
+    goal_xy_hysteresis_m: float = 0.1
     rotate_gain: float = 1.5
     turn_in_place_rad: float = 0.5
     yaw_accel_radps2: float | None = 2.0
@@ -137,6 +140,8 @@ class DwaConfig:
             raise ValueError("yaw_accel_radps2 must be positive and finite (or null)")
         if not (self.control_period_s > 0 and math.isfinite(self.control_period_s)):
             raise ValueError("control_period_s must be positive and finite")
+        if not (math.isfinite(self.goal_xy_hysteresis_m) and self.goal_xy_hysteresis_m >= 0):
+            raise ValueError("goal_xy_hysteresis_m must be finite and >= 0")
         if self.v_samples < 2 or self.w_samples < 2:
             raise ValueError("need at least two samples per axis")
         if self.rollout_dt_s <= 0 or self.horizon_s < self.rollout_dt_s:
@@ -144,14 +149,36 @@ class DwaConfig:
 
 
 class GoalChecker:
-    """Goal reached when within ``xy_tolerance_m`` and ``yaw_tolerance_rad``."""
+    """Goal reached when within ``xy_tolerance_m`` and ``yaw_tolerance_rad``.
 
-    def __init__(self, xy_tolerance_m: float = 0.2, yaw_tolerance_rad: float = 0.2) -> None:
+    Stateful in position, like Nav2's ``SimpleGoalChecker`` with ``stateful: true``: once
+    the robot has come within ``xy_tolerance_m`` of a goal, the position counts as
+    reached for that goal while it stays within ``xy_tolerance_m + xy_hysteresis_m``.
+    A robot that stops at the edge of the tolerance and turns on the spot to the goal's
+    heading moves its estimate by a centimetre or two (the laser is not on the axis it
+    turns about, the filter jitters); without the latch each such step out of the
+    tolerance sends it back to following the plan, whose end now lies behind it, and it
+    swings to and fro until the progress monitor calls it stuck. Another goal clears
+    the latch.
+    """
+
+    def __init__(self, xy_tolerance_m: float = 0.2, yaw_tolerance_rad: float = 0.2,
+                 xy_hysteresis_m: float = 0.1) -> None:
         self.xy_tolerance_m = xy_tolerance_m
         self.yaw_tolerance_rad = yaw_tolerance_rad
+        self.xy_hysteresis_m = xy_hysteresis_m
+        self._latched: tuple[float, float] | None = None
 
     def xy_reached(self, pose: Pose2D, goal: Pose2D) -> bool:
-        return math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.xy_tolerance_m
+        key = (float(goal[0]), float(goal[1]))
+        d = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
+        if d <= self.xy_tolerance_m:
+            self._latched = key
+            return True
+        if self._latched != key:
+            self._latched = None
+            return False
+        return d <= self.xy_tolerance_m + self.xy_hysteresis_m
 
     def reached(self, pose: Pose2D, goal: Pose2D) -> bool:
         dyaw = abs(math.remainder(goal[2] - pose[2], 2.0 * math.pi))
@@ -198,7 +225,8 @@ class ProgressMonitor:
 
 class DwaController:
     """Dynamic-window controller (see the module docstring). Stateless between steps
-    apart from precomputed tables, so one instance may follow many plans."""
+    apart from precomputed tables and its goal checker's latch on the last goal reached
+    in position (:class:`GoalChecker`), so one instance may follow many plans."""
 
     def __init__(self, config: DwaConfig | None = None, robot: RobotModel | None = None) -> None:
         self.config = cfg = config or DwaConfig()
@@ -212,7 +240,8 @@ class DwaController:
         self._half_m = 0.5 * self._n * cfg.local_grid_resolution_m
         steps = int(round(cfg.horizon_s / cfg.rollout_dt_s))
         self._t = cfg.rollout_dt_s * np.arange(1, steps + 1)  # (T,)
-        self.goal_checker = GoalChecker(cfg.goal_xy_tolerance_m, cfg.goal_yaw_tolerance_rad)
+        self.goal_checker = GoalChecker(cfg.goal_xy_tolerance_m, cfg.goal_yaw_tolerance_rad,
+                                        cfg.goal_xy_hysteresis_m)
 
     @property
     def control_period_s(self) -> float:

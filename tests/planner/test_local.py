@@ -126,6 +126,44 @@ def test_goal_checker_and_progress_monitor() -> None:
     assert any(pm.update((0.5, 0.0, 0.0), 106.5 + 0.5 * k) for k in range(1, 12))
 
 
+def test_the_goal_position_latches_until_another_goal() -> None:
+    gc = GoalChecker(0.2, 0.1, xy_hysteresis_m=0.1)
+    goal = (1.0, 0.0, 0.0)
+    assert not gc.xy_reached((1.25, 0.0, math.pi), goal)  # never reached: no latch
+    assert gc.xy_reached((1.19, 0.0, math.pi), goal)
+    assert gc.xy_reached((1.25, 0.02, -2.0), goal)  # jitter out of the tolerance
+    assert not gc.xy_reached((1.31, 0.0, -2.0), goal)  # beyond the hysteresis
+    assert gc.xy_reached((1.25, 0.0, -2.0), goal)  # still this goal's latch
+    other = (5.0, 0.0, 0.0)
+    assert not gc.xy_reached((1.25, 0.0, 0.0), other)
+    assert not gc.xy_reached((1.25, 0.0, 0.0), goal)  # the latch went with the goal
+    no_latch = GoalChecker(0.2, 0.1, xy_hysteresis_m=0.0)
+    assert no_latch.xy_reached((1.2, 0.0, 0.0), goal)
+    assert not no_latch.xy_reached((1.2001, 0.0, 0.0), goal)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.17, 0.2), st.lists(st.floats(-0.03, 0.03), min_size=5, max_size=20))
+def test_turning_to_the_goal_heading_at_the_tolerance_edge_keeps_turning(
+        d_m: float, jitter: list[float]) -> None:
+    """Stopped just inside the tolerance, facing away from the goal's heading, and the
+    estimate jittering by up to 3 cm as it turns: every step turns on the spot the same
+    way until the heading is reached, and never drives back along the plan."""
+    ctrl = DwaController()
+    plan = np.array([[3.0, 0.0, math.pi], [2.0, 0.0, math.pi], [1.0, 0.0, 0.0]])
+    yaw = math.pi - 0.05
+    first = None
+    for j in [0.0, *jitter]:
+        out = ctrl.compute((1.0 + d_m + j, j, yaw), (0.0, 0.0), plan, None)
+        if out.goal_reached:
+            break
+        assert out.v_mps == 0.0
+        sign = math.copysign(1.0, out.w_radps)
+        first = sign if first is None else first
+        assert sign == first and out.w_radps != 0.0
+        yaw = math.remainder(yaw + 0.3 * sign, 2 * math.pi)
+
+
 def test_inside_the_safety_margin_it_can_still_turn_towards_the_plan() -> None:
     # A wall 0.37 m to the left: inside robot radius (0.35) + margin (0.05), outside the
     # radius. The plan turns away to the right; the controller must not freeze.
