@@ -25,8 +25,9 @@ and wall ends, and the shares hardly notice. So the score has a third part:
   structure over shifts of up to ``register_within_m`` (a chamfer match on the
   distance transform, capped at ``register_cap_m``). When the best shift is more than
   ``register_tolerance_m`` from none, the part is the share of the chamfer cost that
-  shift removes: a map 0.3 m off along a corridor is matched far better 0.3 m back,
-  however few cells say so. The match is against what the model deems *possibly*
+  shift removes, over the points that shift brings within ``tolerance_cells`` of the
+  model's structure (new furniture, explained by no shift, would otherwise dilute it): a map 0.3 m off along a corridor is matched far
+  better 0.3 m back, however few cells say so. The match is against what the model deems *possibly*
   occupied (p ≥ ``possible_probability``), as ``unexplained`` is: in the evening a
   corridor's doors are shut where the model has them open on most patrols, and against
   the likely structure alone each shut leaf would cost the same at every shift and hide
@@ -193,9 +194,20 @@ def _registration(
     for i, dr in enumerate(offs):
         rows = pts[:, 0] + pad + dr
         cost[i] = d[rows[None, :], cols].mean(axis=1)
-    c0 = cost[k, k]
     bi, bj = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
     dy, dx = float(offs[bi] * resolution_m), float(offs[bj] * resolution_m)
-    if math.hypot(dx, dy) <= cfg.register_tolerance_m + 1e-9 or c0 <= 0:
+    if math.hypot(dx, dy) <= cfg.register_tolerance_m + 1e-9:
         return 0.0, (dx, dy)
-    return float((c0 - cost[bi, bj]) / c0), (dx, dy)
+    # The share is taken over the points the best shift explains (within the structure
+    # tolerance): structure the model has never held (furniture moved in) is far from
+    # the model's at every shift, and counted in would dilute a misregistration of the
+    # rest.
+    at_best = d[pts[:, 0] + pad + offs[bi], pts[:, 1] + pad + offs[bj]]
+    at_zero = d[pts[:, 0] + pad, pts[:, 1] + pad]
+    inliers = at_best <= cfg.tolerance_cells
+    if np.count_nonzero(inliers) < cfg.min_structure_cells:
+        return 0.0, (dx, dy)
+    c0 = float(at_zero[inliers].mean())
+    if c0 <= 0:
+        return 0.0, (dx, dy)
+    return float((c0 - at_best[inliers].mean()) / c0), (dx, dy)

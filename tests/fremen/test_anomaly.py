@@ -138,3 +138,17 @@ def test_doors_shut_where_the_model_has_them_mostly_open_do_not_hide_a_shift() -
     for cells in (6, 10, 20):
         r = score_patrol_map(shifted(shut, 0, cells), pred)
         assert r.registration > 0.3 and abs(r.offset_m[0] + 0.05 * cells) < 1e-9, (cells, r)
+
+
+def test_new_furniture_does_not_hide_a_shift_along_a_corridor() -> None:
+    # A row of cabinets 5 cells in front of the north wall, which the model has never
+    # held: its front is far from the model's structure at every shift.
+    c = corridor()
+    pred = np.where(c >= 0, c / 100.0, np.nan)
+    moved = c.copy()
+    moved[40, 60:300] = 100
+    r = score_patrol_map(moved, pred)
+    assert r.registration == 0.0 and r.unexplained > 0.2  # the cabinets, unexplained
+    for cells in (6, 10):
+        r = score_patrol_map(shifted(moved, 0, cells), pred)
+        assert r.registration > 0.5 and abs(r.offset_m[0] + 0.05 * cells) < 1e-9, (cells, r)
