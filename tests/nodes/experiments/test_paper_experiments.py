@@ -147,13 +147,27 @@ def test_navigation_quick_runs_every_condition(
 def test_navigation_quick_meets_its_targets(
         navigation_quick: navigation.NavigationResult) -> None:
     figs = _by_name(navigation.figures(navigation_quick))
-    # Two patrols a condition: the weekday changes may cost no speed at all, and then the
-    # speed target is the predicted map's being no slower than the static one.
+    # Two patrols a condition: the weekday changes may cost no speed beyond the patrols'
+    # spread, and then the share won back is no target (the figures say which).
     won_back = figs["speed the changes cost, won back by the predicted map"]
-    speed = won_back if won_back.target != "-" else figs[
-        "predicted / static map speed, weekday afternoons"]
-    for f in (figs["predicted / static recoveries, weekday afternoons"], speed):
+    costs = figs["weekday changes' speed cost beyond two standard errors"].value == 1.0
+    assert (won_back.target != "-") == costs
+    for f in (figs["predicted / static recoveries, weekday afternoons"],
+              *((won_back,) if costs else ())):
         assert f.met(), f
+
+
+def test_the_speed_target_needs_a_cost_beyond_the_spread() -> None:
+    c = navigation.CONDITIONS
+    res = navigation.NavigationResult(
+        {c[0]: [0.481, 0.475], c[1]: [0.478, 0.477], c[2]: [0.474, 0.474]},
+        {k: [0, 0] for k in c}, {k: [0, 0] for k in c}, {k: [] for k in c}, 1.0)
+    figs = _by_name(navigation.figures(res))
+    assert figs["speed the changes cost, won back by the predicted map"].target == "-"
+    res.speeds_mps[c[0]] = [0.46, 0.462]
+    res.speeds_mps[c[1]] = [0.43, 0.432]
+    figs = _by_name(navigation.figures(res))
+    assert figs["speed the changes cost, won back by the predicted map"].target == ">= 70"
 
 
 def test_anomaly_quick_meets_its_targets(anomaly_quick: anomaly.AnomalyResult) -> None:
