@@ -21,10 +21,6 @@ SECTIONS = ("localisation", "navigation", "anomaly", "door", "carmen")
 
 #: The targets the committed run misses, as the README's experiments section says.
 KNOWN_MISSES = {
-    ("navigation", "predicted / static recoveries, weekday afternoons"),
-    ("anomaly", "gate on: patrols until a map with the rearrangement is integrated"),
-    ("anomaly", "gate: rejected, knocked 0.3 m 0 deg"),
-    ("anomaly", "gate: rejected, knocked 0.5 m 0 deg"),
     ("carmen", "localisation, first traversal / revisits, odometry noise 10 %: position "
                "RMSE within coverage"),
 }
@@ -63,9 +59,12 @@ def test_the_headline_figures_are_the_readmes() -> None:
     loc = _targets("localisation")["4 m laser: predicted / static error"]
     assert loc["value"] <= 0.7
     nav = _targets("navigation")
-    # Missed at 7 / 13 (README): fewer recoveries on the predicted map, not half as many.
-    assert nav["predicted / static recoveries, weekday afternoons"]["value"] < 0.55
-    assert nav["speed the changes cost, won back by the predicted map"]["value"] >= 70.0
+    # 1 of 2 (README): half as many recoveries on the predicted map, on counts this small.
+    assert nav["predicted / static recoveries, weekday afternoons"]["value"] <= 0.5
+    figs = {f["name"]: f for f in _doc("navigation")["figures"]}
+    # The weekday changes cost speed within the patrols' spread: no win-back target.
+    assert figs["weekday changes' speed cost beyond two standard errors"]["value"] == 0.0
+    assert figs["speed the changes cost, won back by the predicted map"]["met"] is None
     door = _targets("door")
     assert door["selected model MSE / fremen order 2 MSE"]["value"] <= 0.95
 
