@@ -26,8 +26,9 @@ and wall ends, and the shares hardly notice. So the score has a third part:
   distance transform, capped at ``register_cap_m``). When the best shift is more than
   ``register_tolerance_m`` from none, the part is the share of the chamfer cost that
   shift removes, over the points that shift brings within ``tolerance_cells`` of the
-  model's structure (new furniture, explained by no shift, would otherwise dilute it): a map 0.3 m off along a corridor is matched far
-  better 0.3 m back, however few cells say so. The match is against what the model deems *possibly*
+  model's structure (new furniture, explained by no shift, would otherwise dilute it):
+  a map 0.3 m off along a corridor is matched far better 0.3 m back, however few cells
+  say so. The match is against what the model deems *possibly*
   occupied (p ≥ ``possible_probability``), as ``unexplained`` is: in the evening a
   corridor's doors are shut where the model has them open on most patrols, and against
   the likely structure alone each shut leaf would cost the same at every shift and hide
