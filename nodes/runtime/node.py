@@ -274,7 +274,10 @@ class Node:
         limit = self.stack.max_message_bytes.get(topic.suffix, topic.max_bytes)
         window = self.stack.stamp_window_s if topic.live else None
 
+        received = threading.Event()
+
         def on_sample(sample: Any) -> None:
+            received.set()
             schema = schema_of(sample.encoding)
             if schema is not None and schema != topic.msgtype:
                 self.drops.drop("wrong_type", f"got {schema}", key)
@@ -304,9 +307,18 @@ class Node:
         self.subscribed.append(key)
         if latched:
             def fetch() -> None:
-                for reply in self.session.get(key, timeout=2.0):
-                    if reply.ok is not None:
-                        on_sample(reply.ok)
+                # Asked again until a sample has come by either path: a query that
+                # reaches the publisher before its first put gets no answer, and that
+                # put can reach the router before this subscription has, so one query
+                # alone may miss the sample for good (a planner that never gets a map).
+                wait_s = 0.5
+                while not received.is_set() and not self._stop.is_set():
+                    for reply in self.session.get(key, timeout=2.0):
+                        if reply.ok is not None:
+                            on_sample(reply.ok)
+                    if self._stop.wait(0.0 if received.is_set() else wait_s):
+                        return
+                    wait_s = min(2.0 * wait_s, 5.0)
 
             self.spawn(fetch, name=f"latched-{topic.suffix}")
 

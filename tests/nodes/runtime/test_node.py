@@ -113,6 +113,30 @@ def test_late_joiner_gets_the_last_latched_map(router, stack, node):
         late.close()
 
 
+def test_a_latched_sample_missed_on_both_paths_is_fetched_again(router, stack, node):
+    """The joiner's first query reaches the publisher before it has a sample, and the
+    sample's put is missed (here: never sent, only kept for queries): asking again
+    later still gets it."""
+    pub = node.publisher(keys.MAP, latched=True)
+    late = Node("late", stack)
+    try:
+        done = threading.Event()
+        got: list = []
+
+        def on_map(msg):
+            got.append(msg)
+            done.set()
+
+        late.subscribe(keys.MAP, on_map, latched=True)
+        assert not done.wait(1.0)  # the first query found nothing
+        with pub._lock:
+            pub._last = messages.encode(grid_msg(9, t=3.0), keys.MAP.msgtype)
+        assert done.wait(15)
+        assert messages.grid_of(got[0])[0][0, 0] == 9
+    finally:
+        late.close()
+
+
 def test_plain_zenoh_client_can_get_the_latched_map(node, client):
     pub = node.publisher(keys.MAP, latched=True)
     pub.put(grid_msg(9))
