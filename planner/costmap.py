@@ -55,6 +55,7 @@ __all__ = [
     "mark_scan",
     "probabilities_from_grid",
     "scan_cells",
+    "trim_openings",
 ]
 
 LETHAL = 1.0
@@ -120,8 +121,9 @@ class Costmap:
 
     ``cost`` is float64 ``(H, W)`` in ``[0, 1]``; ``lethal`` is ``cost >= LETHAL``;
     ``obstacle`` marks the raw obstacle cells before inflation; ``inscribed_radius_m``
-    is the radius of the lethal zone around them. The arrays are made read-only so that
-    a costmap can be shared between threads and planners safely.
+    is the radius of the lethal zone around them; ``unknown`` the cells the map did not
+    know (before the unknown policy gave them a probability). The arrays are made
+    read-only so that a costmap can be shared between threads and planners safely.
     """
 
     cost: FloatArray
@@ -131,9 +133,10 @@ class Costmap:
     config: CostmapConfig = field(default_factory=CostmapConfig)
     probability: FloatArray | None = None
     inscribed_radius_m: float = RobotModel.radius_m
+    unknown: BoolArray | None = None
 
     def __post_init__(self) -> None:
-        for arr in (self.cost, self.obstacle, self.probability):
+        for arr in (self.cost, self.obstacle, self.probability, self.unknown):
             if arr is not None:
                 arr.setflags(write=False)
 
@@ -310,6 +313,7 @@ def build_costmap(
         config=cfg,
         probability=p,
         inscribed_radius_m=float(inscribed),
+        unknown=unknown,
     )
 
 
@@ -378,6 +382,7 @@ def mark_scan(
         config=cfg,
         probability=costmap.probability,
         inscribed_radius_m=costmap.inscribed_radius_m,
+        unknown=costmap.unknown,
     )
     return MarkResult(new, marked, dropped)
 
@@ -407,8 +412,14 @@ def scan_cells(
 
     A cell is free when a beam crossed it, from the laser to ``margin_m`` short of the
     beam's hit: the laser saw through it, whatever the map predicted there (a door that
-    the prediction shut but that stands open). A beam with no return within
-    ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up to ``range_max_m``.
+    the prediction shut but that stands open). A cell that the map holds as a known
+    obstacle is freed only by a beam that comes out of it into cells the map does not
+    hold as obstacles before the beam ends: one that saw through the obstacle. A map
+    draws a wall a few cells thick, and a beam that grazes a door's jamb at a shallow
+    angle runs along inside the wall's cells to its hit further along the wall; freeing
+    those would carve the jamb away and let a plan through the doorway graze it. A beam
+    with no return within ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up
+    to ``range_max_m``.
     The margin keeps cells next to a hit, where a grazing beam passes the edge of a
     wall, from being freed by the laser's noise and the pose's error. A cell with a
     return in it is a hit and never free. ``laser_pose`` is the laser's pose in the map
@@ -442,13 +453,35 @@ def scan_cells(
     along = d[None, :] <= reach[ok][:, None]
     x = lx + np.cos(ang[ok])[:, None] * d[None, :]
     y = ly + np.sin(ang[ok])[:, None] * d[None, :]
-    row, col, inside = costmap.world_to_cell(x[along], y[along])
-    free[row[inside], col[inside]] = True
+    row, col, inside = costmap.world_to_cell(x, y)
+    solid = costmap.obstacle if costmap.unknown is None else costmap.obstacle & ~costmap.unknown
+    in_solid = np.where(inside, solid[row, col], False)
+    # The last sample of each beam, within its reach, in a cell that is not a known
+    # obstacle: the beam's obstacle cells before it were seen through.
+    idx = np.arange(n)
+    last_open = np.where(along & inside & ~in_solid, idx[None, :], -1).max(axis=1, initial=-1)
+    frees = along & inside & (~in_solid | (idx[None, :] < last_open[:, None]))
+    free[row[frees], col[frees]] = True
     row, col, inside = costmap.world_to_cell(
         lx + r[returned] * np.cos(ang[returned]), ly + r[returned] * np.sin(ang[returned]))
     hit[row[inside], col[inside]] = True
     free &= ~hit
     return ScanCells(free, hit, used, int(r.size) - used)
+
+
+def trim_openings(costmap: Costmap, free: BoolArray) -> BoolArray:
+    """The cells of ``free`` (``(H, W)``, seen free by scans) that a look may clear: a
+    known obstacle cell seen through stays when it touches (8-neighbourhood) a known
+    obstacle cell not seen through. The edge of a gap seen in a wall is only as sure as
+    the pose the scan was cast from: a scan a few centimetres off sees through a door
+    jamb's corner cell, and a plan round that corner then passes closer to the jamb
+    than the inscribed margin allows. A 1 m doorway keeps a cell less on each side."""
+    if free.shape != costmap.shape:
+        raise CostmapError(f"free has shape {free.shape}, the costmap {costmap.shape}")
+    solid = costmap.obstacle if costmap.unknown is None else costmap.obstacle & ~costmap.unknown
+    kept = solid & ~free
+    edge = solid & free & ndimage.binary_dilation(kept, structure=np.ones((3, 3), dtype=bool))
+    return free & ~edge
 
 
 def clear_cells(costmap: Costmap, free: BoolArray) -> Costmap:
@@ -461,6 +494,8 @@ def clear_cells(costmap: Costmap, free: BoolArray) -> Costmap:
     if free.shape != costmap.shape:
         raise CostmapError(f"free has shape {free.shape}, the costmap {costmap.shape}")
     p = np.where(free, 0.0, costmap.probability)
+    if costmap.unknown is not None:
+        p = np.where(costmap.unknown & ~free, np.nan, p)  # the policy gives them theirs again
     cfg = costmap.config
     return build_costmap(
         p, costmap.resolution_m, costmap.origin, cfg,

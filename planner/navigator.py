@@ -23,10 +23,13 @@ Sequencing:
   kept).
 * **Typed failures.** A first plan that fails with ``start_occupied``, ``goal_occupied``
   or ``no_path`` on the map fails the goal at once with that failure: the map says it
-  is impossible and moving about cannot change that. Before ``no_path`` the navigator
-  plans once more on the map with the free space that this scan and the looks of the
-  last ``seen_memory_s`` saw cleared, and this scan's hits marked (not a recovery): a
-  door predicted shut may be seen open. ``timeout``, and any planning failure during
+  is impossible and moving about cannot change that. Before ``no_path`` or
+  ``start_occupied`` the navigator plans once more on the map with the free space that
+  this scan and the looks of the last ``seen_memory_s`` saw cleared (a known obstacle
+  only where a beam came out of it, and a cell in from the edge of what was seen
+  through: :func:`~planner.costmap.trim_openings`), and this scan's hits marked (not a
+  recovery): a door predicted shut may be seen open, ahead of the robot or around it
+  when it stands in the doorway. ``timeout``, and any planning failure during
   recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
@@ -44,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells
+from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells, trim_openings
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
 from planner.seams import (
@@ -98,6 +101,12 @@ class NavFailure(enum.Enum):
 
 
 _FATAL_ON_MAP = (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED, NavFailure.NO_PATH)
+#: First-plan failures on the prediction that a look with the scan may undo.
+_LOOK_FIRST = (NavFailure.START_OCCUPIED, NavFailure.NO_PATH)
+#: Failures on a look's trimmed openings (:func:`~planner.costmap.trim_openings`) that
+#: the openings as seen may undo.
+_TRIM_MAY_SHUT = {f.value for f in (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED,
+                                    NavFailure.NO_PATH)}
 
 
 @dataclass(frozen=True)
@@ -217,6 +226,7 @@ class Navigator:
         self.planning_failures = 0
         self._costmap: Costmap | None = None
         self._marked: Costmap | None = None  # the map with live scans marked in
+        self._marked_loose: Costmap | None = None  # and what they saw through, untrimmed
         self._replan = False
         self._in_recovery = False
         self._last_failure: NavFailure | None = None
@@ -264,6 +274,7 @@ class Navigator:
         self.plan = None
         self.planning_failures = 0
         self._marked = None
+        self._marked_loose = None
         self._replan = False
         self._in_recovery = False
         self._last_failure = None
@@ -358,6 +369,16 @@ class Navigator:
         assert self._costmap is not None and self.goal is not None
         self.planner.set_costmap(self._marked if self._marked is not None else self._costmap)
         result = self.planner.plan(pose, self.goal, now_s)
+        loose = self._marked_loose
+        if (isinstance(result, PlanFailed) and loose is not None
+                and result.failure.value in _TRIM_MAY_SHUT):
+            # A cell in from each edge, what the look saw through may be too narrow for
+            # the robot's centre; as seen, it may not. Plan and drive on it as seen.
+            self.planner.set_costmap(loose)
+            result = self.planner.plan(pose, self.goal, now_s)
+            if isinstance(result, Plan):
+                self._marked = loose
+            self._marked_loose = None
         if isinstance(result, PlanFailed):
             if count:
                 self.planning_failures += 1
@@ -371,12 +392,13 @@ class Navigator:
             self._start_following(result, pose, inp.now_s)
             return 0.0, 0.0, result
         self._last_failure = result
-        if (result is NavFailure.NO_PATH and not self._in_recovery and self._marked is None
+        if (result in _LOOK_FIRST and not self._in_recovery and self._marked is None
                 and inp.scan is not None):
-            # The prediction shuts every way, but it is a prediction: a door it expects
-            # shut may stand open in front of the robot. Plan once more on what the laser
-            # sees (not a recovery: nothing moves); only if that is shut too is the goal
-            # unreachable.
+            # The prediction shuts every way, or puts the robot inside an obstacle, but
+            # it is a prediction: a door it expects shut may stand open in front of the
+            # robot, or around it when it stands in the doorway. Plan once more on what
+            # the laser sees (not a recovery: nothing moves); only if that fails too is
+            # the goal unreachable.
             self._mark(pose, inp.scan, inp.now_s)
             result = self._try_plan(pose, inp.now_s)
             if isinstance(result, Plan):
@@ -532,7 +554,7 @@ class Navigator:
         assert self._costmap is not None
         base = self._costmap
         if scan is None:
-            self._marked = base
+            self._marked, self._marked_loose = base, None
             return
         lx, ly, lyaw = scan.laser_pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -548,7 +570,8 @@ class Navigator:
         seen[cells.hit] = -np.inf
         with np.errstate(invalid="ignore"):
             recent = now_s - seen <= self.config.seen_memory_s
-        self._marked = mark_scan(clear_cells(base, recent), *beams).costmap
+        self._marked = mark_scan(clear_cells(base, trim_openings(base, recent)), *beams).costmap
+        self._marked_loose = mark_scan(clear_cells(base, recent), *beams).costmap
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map

@@ -21,6 +21,7 @@ from planner.costmap import (
     mark_scan,
     probabilities_from_grid,
     scan_cells,
+    trim_openings,
 )
 
 RES = 0.05
@@ -197,6 +198,67 @@ def test_clearing_a_scan_opens_what_the_laser_sees_through_and_keeps_the_rest() 
     # A non-finite laser pose clears nothing.
     blind = scan_cells(cm, ranges, angles, (math.nan, 0.0, 0.0))
     assert blind.used == 0 and clear_cells(cm, blind.free) is cm
+
+
+def _grazed_doorway() -> tuple[object, object]:
+    """A wall drawn two cells thick (y 1.5..1.6) across a 5 m x 3 m map, with a 1 m
+    door (x 1..2) that the map has shut. The real wall is a line at y = 1.55, the door
+    stands open, and the laser at (0.2, 2.0) looks down at it at a shallow angle: beams
+    past the east jamb run along inside the drawn wall to their hit on its line."""
+    g = np.zeros((60, 100), dtype=np.int8)
+    g[30:32, :] = 100
+    cm = build_costmap(g, RES)
+    laser = (0.2, 2.0, 0.0)
+    angles = np.linspace(-0.6, -0.05, 400)
+    to_wall = (2.0 - 1.55) / -np.sin(angles)
+    x_cross = laser[0] + to_wall * np.cos(angles)
+    through = (x_cross >= 1.0) & (x_cross <= 2.0)
+    ranges = np.where(through, (2.0 - 0.2) / -np.sin(angles), to_wall)
+    return cm, scan_cells(cm, ranges, angles, laser)
+
+
+def test_a_beam_grazing_a_jamb_does_not_free_the_wall_it_runs_into() -> None:
+    """The beams through the doorway free the door's cells; those that pass the east
+    jamb and hit the wall beyond it crossed the wall's drawn cells on their side of its
+    line (row 31) on the way, but never came out of them, and free none of them. (The
+    beams through the doorway pass under the line, through row 30, and do free it.)"""
+    cm, cells = _grazed_doorway()
+    wall = cm.obstacle.copy()
+    wall[:, 20:40] = False  # the door's columns
+    assert cells.free[30:32, 22:38].all()  # the door, seen through
+    assert wall[31].sum() == 80 and not (cells.free[31] & wall[31]).any()
+    # In front of the wall the beams still free what they crossed.
+    assert cells.free[33:40, 40:60].any()
+
+
+def test_a_look_trusts_a_gap_in_a_wall_a_cell_in_from_its_edges() -> None:
+    """Of the cells seen through, the known obstacle cells that touch one not seen
+    through stay (the jamb's corner a scan cast from a pose a few cm off sees through,
+    the door's last cells); the rest of the gap, free cells and unknown ones are
+    cleared as seen."""
+    g = np.zeros((10, 12), dtype=np.int8)
+    g[4:6, :] = 100  # a wall two cells thick, its door in columns 4..7
+    g[0, :] = -1  # never seen
+    cm = build_costmap(g, RES)
+    free = np.zeros(g.shape, dtype=bool)
+    free[4:6, 4:9] = True  # the door, and a jamb cell column 8 a pose error away
+    free[7, :] = True  # free space
+    free[0, 3:6] = True  # unknown space
+    trimmed = trim_openings(cm, free)
+    assert trimmed[4:6, 5:8].all()
+    assert not trimmed[4:6, 4].any() and not trimmed[4:6, 8].any()
+    assert trimmed[7].all() and trimmed[0, 3:6].all()
+    with pytest.raises(CostmapError, match="shape"):
+        trim_openings(cm, free[:5])
+
+
+@settings(max_examples=40, deadline=None)
+@given(hnp.arrays(np.bool_, (8, 9)), hnp.arrays(np.bool_, (8, 9)))
+def test_trimmed_openings_are_a_subset_that_keeps_every_free_cell(occupied, free) -> None:
+    cm = build_costmap(np.where(occupied, 100, 0).astype(np.int8), RES)
+    trimmed = trim_openings(cm, free)
+    assert not (trimmed & ~free).any()
+    assert (trimmed[~occupied] == free[~occupied]).all()
 
 
 def test_beams_without_a_return_clear_to_range_max() -> None:
