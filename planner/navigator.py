@@ -44,6 +44,7 @@ import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -226,7 +227,9 @@ class Navigator:
         self.planning_failures = 0
         self._costmap: Costmap | None = None
         self._marked: Costmap | None = None  # the map with live scans marked in
-        self._marked_loose: Costmap | None = None  # and what they saw through, untrimmed
+        # The last look's map, what it saw free and its scan's beams: what it saw
+        # through untrimmed, built only if the trimmed map is shut.
+        self._look: tuple[Costmap, np.ndarray, tuple[Any, ...]] | None = None
         self._replan = False
         self._in_recovery = False
         self._last_failure: NavFailure | None = None
@@ -274,7 +277,7 @@ class Navigator:
         self.plan = None
         self.planning_failures = 0
         self._marked = None
-        self._marked_loose = None
+        self._look = None
         self._replan = False
         self._in_recovery = False
         self._last_failure = None
@@ -369,16 +372,18 @@ class Navigator:
         assert self._costmap is not None and self.goal is not None
         self.planner.set_costmap(self._marked if self._marked is not None else self._costmap)
         result = self.planner.plan(pose, self.goal, now_s)
-        loose = self._marked_loose
-        if (isinstance(result, PlanFailed) and loose is not None
+        look = self._look
+        if (isinstance(result, PlanFailed) and look is not None
                 and result.failure.value in _TRIM_MAY_SHUT):
             # A cell in from each edge, what the look saw through may be too narrow for
             # the robot's centre; as seen, it may not. Plan and drive on it as seen.
+            base, seen_free, beams = look
+            loose = mark_scan(clear_cells(base, seen_free), *beams).costmap
             self.planner.set_costmap(loose)
             result = self.planner.plan(pose, self.goal, now_s)
             if isinstance(result, Plan):
                 self._marked = loose
-            self._marked_loose = None
+            self._look = None
         if isinstance(result, PlanFailed):
             if count:
                 self.planning_failures += 1
@@ -554,7 +559,7 @@ class Navigator:
         assert self._costmap is not None
         base = self._costmap
         if scan is None:
-            self._marked, self._marked_loose = base, None
+            self._marked, self._look = base, None
             return
         lx, ly, lyaw = scan.laser_pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -571,7 +576,7 @@ class Navigator:
         with np.errstate(invalid="ignore"):
             recent = now_s - seen <= self.config.seen_memory_s
         self._marked = mark_scan(clear_cells(base, trim_openings(base, recent)), *beams).costmap
-        self._marked_loose = mark_scan(clear_cells(base, recent), *beams).costmap
+        self._look = (base, recent, beams)
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map

@@ -107,8 +107,8 @@ def test_likely_closed_door_avoided_when_detour_is_cheap() -> None:
     cfg = OmplPlannerConfig(planner=planner, cost_weight=4.0, refine_time_s=0.4,
                             refine_min_restarts=12)
     open_door = _plan(OmplPlanner(cfg, costmap=_door_map(0.0)), start, goal)
-    likely_closed = _plan(OmplPlanner(cfg, costmap=_door_map(0.6)), start, goal)
-    # The cost model, not luck: the detour is cheaper than the door under the objective.
+    closed_planner = OmplPlanner(cfg, costmap=_door_map(0.6))
+    likely_closed = _plan(closed_planner, start, goal)
 
     def through_door(plan_waypoints: list[tuple[float, float, float]]) -> bool:
         xy = np.array(plan_waypoints)[:, :2]
@@ -116,8 +116,13 @@ def test_likely_closed_door_avoided_when_detour_is_cheap() -> None:
         return bool(((xy[near_wall, 1] > 1.2) & (xy[near_wall, 1] < 2.4)).any())
 
     assert through_door(open_door.waypoints)
-    assert open_door.cost < likely_closed.cost
     assert not through_door(likely_closed.waypoints)
+    # The cost model, not luck: on the map where the door is likely closed, the way
+    # through it costs more under the objective than the detour taken. (The door's way
+    # and the gap's are within a few mm of each other on the open map, so which of two
+    # random restarts is cheaper there says nothing.)
+    door_way = [(w[0], w[1]) for w in open_door.waypoints]
+    assert closed_planner.path_cost(door_way) > likely_closed.cost
 
 
 def test_start_and_goal_occupied() -> None:
