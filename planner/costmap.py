@@ -55,7 +55,6 @@ __all__ = [
     "mark_scan",
     "probabilities_from_grid",
     "scan_cells",
-    "trim_openings",
 ]
 
 LETHAL = 1.0
@@ -449,39 +448,25 @@ def scan_cells(
     step = 0.5 * costmap.resolution_m
     n = int(max(float(reach[ok].max(initial=0.0)), 0.0) / step) + 1
     d = np.arange(n) * step
-    # Beams x samples: the samples of a beam past its reach are masked out.
-    along = d[None, :] <= reach[ok][:, None]
-    x = lx + np.cos(ang[ok])[:, None] * d[None, :]
-    y = ly + np.sin(ang[ok])[:, None] * d[None, :]
-    row, col, inside = costmap.world_to_cell(x, y)
+    # The samples (beam, j) within each beam's reach; only those are placed, so that a
+    # scan of long beams does not allocate beams x the longest beam's samples.
+    beam, j = np.nonzero(d[None, :] <= reach[ok][:, None])
+    row, col, inside = costmap.world_to_cell(lx + np.cos(ang[ok])[beam] * d[j],
+                                             ly + np.sin(ang[ok])[beam] * d[j])
+    beam, j, row, col = beam[inside], j[inside], row[inside], col[inside]
     solid = costmap.obstacle if costmap.unknown is None else costmap.obstacle & ~costmap.unknown
-    in_solid = np.where(inside, solid[row, col], False)
-    # The last sample of each beam, within its reach, in a cell that is not a known
-    # obstacle: the beam's obstacle cells before it were seen through.
-    idx = np.arange(n)
-    last_open = np.where(along & inside & ~in_solid, idx[None, :], -1).max(axis=1, initial=-1)
-    frees = along & inside & (~in_solid | (idx[None, :] < last_open[:, None]))
+    in_solid = solid[row, col]
+    # The last sample of each beam in a cell that is not a known obstacle: the beam's
+    # obstacle cells before it were seen through.
+    last_open = np.full(used, -1, dtype=np.int64)
+    np.maximum.at(last_open, beam[~in_solid], j[~in_solid])
+    frees = ~in_solid | (j < last_open[beam])
     free[row[frees], col[frees]] = True
     row, col, inside = costmap.world_to_cell(
         lx + r[returned] * np.cos(ang[returned]), ly + r[returned] * np.sin(ang[returned]))
     hit[row[inside], col[inside]] = True
     free &= ~hit
     return ScanCells(free, hit, used, int(r.size) - used)
-
-
-def trim_openings(costmap: Costmap, free: BoolArray) -> BoolArray:
-    """The cells of ``free`` (``(H, W)``, seen free by scans) that a look may clear: a
-    known obstacle cell seen through stays when it touches (8-neighbourhood) a known
-    obstacle cell not seen through. The edge of a gap seen in a wall is only as sure as
-    the pose the scan was cast from: a scan a few centimetres off sees through a door
-    jamb's corner cell, and a plan round that corner then passes closer to the jamb
-    than the inscribed margin allows. A 1 m doorway keeps a cell less on each side."""
-    if free.shape != costmap.shape:
-        raise CostmapError(f"free has shape {free.shape}, the costmap {costmap.shape}")
-    solid = costmap.obstacle if costmap.unknown is None else costmap.obstacle & ~costmap.unknown
-    kept = solid & ~free
-    edge = solid & free & ndimage.binary_dilation(kept, structure=np.ones((3, 3), dtype=bool))
-    return free & ~edge
 
 
 def clear_cells(costmap: Costmap, free: BoolArray) -> Costmap:

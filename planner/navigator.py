@@ -26,9 +26,8 @@ Sequencing:
   is impossible and moving about cannot change that. Before ``no_path`` or
   ``start_occupied`` the navigator plans once more on the map with the free space that
   this scan and the looks of the last ``seen_memory_s`` saw cleared (a known obstacle
-  only where a beam came out of it, and a cell in from the edge of what was seen
-  through: :func:`~planner.costmap.trim_openings`), and this scan's hits marked (not a
-  recovery): a door predicted shut may be seen open, ahead of the robot or around it
+  only where a beam came out of it: :func:`~planner.costmap.scan_cells`), and this
+  scan's hits marked (not a recovery): a door predicted shut may be seen open, ahead of the robot or around it
   when it stands in the doorway. ``timeout``, and any planning failure during
   recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
@@ -44,11 +43,10 @@ import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells, trim_openings
+from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells
 from planner.local import ProgressMonitor
 from planner.recovery import RecoveryAction, RecoveryConfig, RecoveryManager
 from planner.seams import (
@@ -104,10 +102,6 @@ class NavFailure(enum.Enum):
 _FATAL_ON_MAP = (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED, NavFailure.NO_PATH)
 #: First-plan failures on the prediction that a look with the scan may undo.
 _LOOK_FIRST = (NavFailure.START_OCCUPIED, NavFailure.NO_PATH)
-#: Failures on a look's trimmed openings (:func:`~planner.costmap.trim_openings`) that
-#: the openings as seen may undo.
-_TRIM_MAY_SHUT = {f.value for f in (NavFailure.START_OCCUPIED, NavFailure.GOAL_OCCUPIED,
-                                    NavFailure.NO_PATH)}
 
 
 @dataclass(frozen=True)
@@ -227,9 +221,6 @@ class Navigator:
         self.planning_failures = 0
         self._costmap: Costmap | None = None
         self._marked: Costmap | None = None  # the map with live scans marked in
-        # The last look's map, what it saw free and its scan's beams: what it saw
-        # through untrimmed, built only if the trimmed map is shut.
-        self._look: tuple[Costmap, np.ndarray, tuple[Any, ...]] | None = None
         self._replan = False
         self._in_recovery = False
         self._last_failure: NavFailure | None = None
@@ -277,7 +268,6 @@ class Navigator:
         self.plan = None
         self.planning_failures = 0
         self._marked = None
-        self._look = None
         self._replan = False
         self._in_recovery = False
         self._last_failure = None
@@ -372,18 +362,6 @@ class Navigator:
         assert self._costmap is not None and self.goal is not None
         self.planner.set_costmap(self._marked if self._marked is not None else self._costmap)
         result = self.planner.plan(pose, self.goal, now_s)
-        look = self._look
-        if (isinstance(result, PlanFailed) and look is not None
-                and result.failure.value in _TRIM_MAY_SHUT):
-            # A cell in from each edge, what the look saw through may be too narrow for
-            # the robot's centre; as seen, it may not. Plan and drive on it as seen.
-            base, seen_free, beams = look
-            loose = mark_scan(clear_cells(base, seen_free), *beams).costmap
-            self.planner.set_costmap(loose)
-            result = self.planner.plan(pose, self.goal, now_s)
-            if isinstance(result, Plan):
-                self._marked = loose
-            self._look = None
         if isinstance(result, PlanFailed):
             if count:
                 self.planning_failures += 1
@@ -559,7 +537,7 @@ class Navigator:
         assert self._costmap is not None
         base = self._costmap
         if scan is None:
-            self._marked, self._look = base, None
+            self._marked = base
             return
         lx, ly, lyaw = scan.laser_pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -575,8 +553,7 @@ class Navigator:
         seen[cells.hit] = -np.inf
         with np.errstate(invalid="ignore"):
             recent = now_s - seen <= self.config.seen_memory_s
-        self._marked = mark_scan(clear_cells(base, trim_openings(base, recent)), *beams).costmap
-        self._look = (base, recent, beams)
+        self._marked = mark_scan(clear_cells(base, recent), *beams).costmap
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map

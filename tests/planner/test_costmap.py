@@ -21,7 +21,6 @@ from planner.costmap import (
     mark_scan,
     probabilities_from_grid,
     scan_cells,
-    trim_openings,
 )
 
 RES = 0.05
@@ -231,36 +230,6 @@ def test_a_beam_grazing_a_jamb_does_not_free_the_wall_it_runs_into() -> None:
     assert cells.free[33:40, 40:60].any()
 
 
-def test_a_look_trusts_a_gap_in_a_wall_a_cell_in_from_its_edges() -> None:
-    """Of the cells seen through, the known obstacle cells that touch one not seen
-    through stay (the jamb's corner a scan cast from a pose a few cm off sees through,
-    the door's last cells); the rest of the gap, free cells and unknown ones are
-    cleared as seen."""
-    g = np.zeros((10, 12), dtype=np.int8)
-    g[4:6, :] = 100  # a wall two cells thick, its door in columns 4..7
-    g[0, :] = -1  # never seen
-    cm = build_costmap(g, RES)
-    free = np.zeros(g.shape, dtype=bool)
-    free[4:6, 4:9] = True  # the door, and a jamb cell column 8 a pose error away
-    free[7, :] = True  # free space
-    free[0, 3:6] = True  # unknown space
-    trimmed = trim_openings(cm, free)
-    assert trimmed[4:6, 5:8].all()
-    assert not trimmed[4:6, 4].any() and not trimmed[4:6, 8].any()
-    assert trimmed[7].all() and trimmed[0, 3:6].all()
-    with pytest.raises(CostmapError, match="shape"):
-        trim_openings(cm, free[:5])
-
-
-@settings(max_examples=40, deadline=None)
-@given(hnp.arrays(np.bool_, (8, 9)), hnp.arrays(np.bool_, (8, 9)))
-def test_trimmed_openings_are_a_subset_that_keeps_every_free_cell(occupied, free) -> None:
-    cm = build_costmap(np.where(occupied, 100, 0).astype(np.int8), RES)
-    trimmed = trim_openings(cm, free)
-    assert not (trimmed & ~free).any()
-    assert (trimmed[~occupied] == free[~occupied]).all()
-
-
 def test_beams_without_a_return_clear_to_range_max() -> None:
     g = np.zeros((40, 80), dtype=np.int8)
     g[20, 30] = 100  # a chair the map predicts, 0.5 m ahead of the laser
@@ -279,3 +248,4 @@ def test_scan_cells_of_a_scan_with_an_infinite_range_max_stop_at_the_map() -> No
     assert cells.free[2, 2:].all()  # the beam east saw the row free to the map's edge
     r, c, _ = cm.world_to_cell(0.1, 0.6)
     assert cells.hit[int(r), int(c)] and not cells.free[int(r), int(c)]
+

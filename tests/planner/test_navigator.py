@@ -233,27 +233,6 @@ def test_a_robot_stopped_in_a_doorway_predicted_shut_looks_before_failing() -> N
     assert out.state is NavState.FAILED and out.failure == NavFailure.START_OCCUPIED.value
 
 
-def test_a_gap_too_narrow_once_trimmed_is_planned_through_as_seen() -> None:
-    """A 0.9 m door between a fixed jamb and the wall (y 5.0..5.9), predicted shut,
-    stands open: a cell in from each edge of what the look saw through, no centre
-    fits; as seen, one cell's row does, and the robot goes through with no recovery."""
-    world_grid = _grid()
-    world_grid[0:15, 60:61] = 100
-    world_grid[45:50, 60:61] = 100  # the jamb
-    shut = world_grid.copy()
-    shut[50:59, 60:61] = 100
-    start = (4.5, 5.45, 0.0)
-    nav = _nav()
-    nav.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
-    nav.set_goal("door", GOAL, 0.0)
-    log = _drive(nav, build_costmap(world_grid, RES, (0.0, 0.0, 0.0), CM_CFG), start,
-                 steps=900)
-    final = log[-1][3]
-    assert final.state is NavState.SUCCEEDED, final.message
-    assert final.recoveries == 0 and nav.planning_failures == 1
-    assert max(x for x, *_rest in log) > 10.0
-
-
 @pytest.mark.parametrize("memory_s", [600.0, 0.0])
 def test_the_door_it_came_through_stays_open_behind_it(memory_s: float) -> None:
     """Through a door the prediction shuts, seen open, to a goal 2 m past it; the way
