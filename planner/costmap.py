@@ -416,7 +416,7 @@ def scan_cells(
     hold as obstacles before the beam ends: one that saw through the obstacle. A map
     draws a wall a few cells thick, and a beam that grazes a door's jamb at a shallow
     angle runs along inside the wall's cells to its hit further along the wall; freeing
-    those would carve the jamb away and let a plan through the doorway graze it. A beam
+    those would carve the wall beside the doorway away. A beam
     with no return within ``range_max_m`` (``inf`` or ``>= range_max_m``) saw nothing up
     to ``range_max_m``.
     The margin keeps cells next to a hit, where a grazing beam passes the edge of a

@@ -27,9 +27,9 @@ Sequencing:
   ``start_occupied`` the navigator plans once more on the map with the free space that
   this scan and the looks of the last ``seen_memory_s`` saw cleared (a known obstacle
   only where a beam came out of it: :func:`~planner.costmap.scan_cells`), and this
-  scan's hits marked (not a recovery): a door predicted shut may be seen open, ahead of the robot or around it
-  when it stands in the doorway. ``timeout``, and any planning failure during
-  recovery, moves on to the next recovery.
+  scan's hits marked (not a recovery): a door predicted shut may be seen open, ahead of
+  the robot or around it when it stands in the doorway. ``timeout``, and any planning
+  failure during recovery, moves on to the next recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
   closed door in the scan); turning on the spot to face the path is neither. Either starts the next recovery from
