@@ -28,8 +28,12 @@ Sequencing:
   this scan and the looks of the last ``seen_memory_s`` saw cleared (a known obstacle
   only where a beam came out of it: :func:`~planner.costmap.scan_cells`), and this
   scan's hits marked (not a recovery): a door predicted shut may be seen open, ahead of
-  the robot or around it when it stands in the doorway. ``timeout``, and any planning
-  failure during recovery, moves on to the next recovery.
+  the robot or around it when it stands in the doorway. If that finds no way either,
+  and the robot can reach a place within ``approach_goal_within_m`` of the goal, it
+  drives there, facing the goal, and looks again (not a recovery either): a doorway
+  seen from down a corridor shows too little of itself open. Only then does the goal
+  fail. ``timeout``, and any planning failure during recovery, moves on to the next
+  recovery.
 * **Stuck** is no progress for ``progress_time_allowance_s`` (:class:`ProgressMonitor`)
   or the controller finding no admissible trajectory for ``blocked_timeout_s`` (e.g. a
   closed door in the scan); turning on the spot to face the path is neither. Either starts the next recovery from
@@ -45,6 +49,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from planner.costmap import Costmap, clear_cells, mark_scan, scan_cells
 from planner.local import ProgressMonitor
@@ -130,6 +135,16 @@ class NavigatorConfig:
         seen_memory_s: a look clears what the looks of this long (s) before saw free,
             over goals, unless seen occupied since: a robot in a room, its back to the
             door it came through, still knows the door open.
+        approach_goal_within_m: when a first plan finds no way even on what the scan
+            sees, and the robot can reach a place this near the goal (m), it drives
+            there, facing the goal, and looks again before it gives up: from down a
+            corridor a doorway is seen at a grazing angle, and the beams that pass the
+            far jamb's side of it end in the room's wall, so they clear none of the door
+            the prediction draws shut. 0: fail at once.
+        approach_min_travel_m: only a place at least this far (m) from the robot is
+            worth the drive.
+        approach_clearance_m: the place keeps this far (m) inside the free space the
+            robot's centre may use, so that the controller can stop on it.
     """
 
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
@@ -144,8 +159,15 @@ class NavigatorConfig:
     dock_tolerance_m: float = 0.1
     clear_margin_m: float = 0.1
     seen_memory_s: float = 600.0
+    approach_goal_within_m: float = 3.0
+    approach_min_travel_m: float = 0.5
+    approach_clearance_m: float = 0.1
 
     def __post_init__(self) -> None:
+        for name in ("approach_goal_within_m", "approach_min_travel_m", "approach_clearance_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0")
         if not (math.isfinite(self.clear_margin_m) and self.clear_margin_m >= 0):
             raise ValueError("clear_margin_m must be finite and >= 0")
         if not self.seen_memory_s >= 0:
@@ -232,6 +254,8 @@ class Navigator:
         self._straight_goal = False
         self._straight: StraightMove | None = None
         self._looked_again = False
+        self._approach: Pose2D | None = None  # where the robot drives to look again
+        self._approached = False
         self._recover_next = False  # a bump: start the next recovery at the next step
         # When each cell was last seen free (s; -inf: not seen, or seen occupied since),
         # over goals, on the base costmap's grid (_seen_key).
@@ -277,6 +301,8 @@ class Navigator:
         self._straight_goal = straight
         self._straight = None
         self._looked_again = False
+        self._approach = None
+        self._approached = False
         self._recover_next = False
         if straight:
             self.state = NavState.FOLLOWING
@@ -361,7 +387,8 @@ class Navigator:
     def _try_plan(self, pose: Pose2D, now_s: float, count: bool = True) -> Plan | NavFailure:
         assert self._costmap is not None and self.goal is not None
         self.planner.set_costmap(self._marked if self._marked is not None else self._costmap)
-        result = self.planner.plan(pose, self.goal, now_s)
+        target = self._approach if self._approach is not None else self.goal
+        result = self.planner.plan(pose, target, now_s)
         if isinstance(result, PlanFailed):
             if count:
                 self.planning_failures += 1
@@ -389,6 +416,18 @@ class Navigator:
                 self.message += ", through what the scan sees open"
                 return 0.0, 0.0, result
             self._last_failure = result
+            if result is NavFailure.NO_PATH and not self._approached:
+                self._approached = True
+                approach = self._approach_pose(pose)
+                if approach is not None:
+                    self._approach = approach
+                    plan = self._try_plan(pose, inp.now_s, count=False)
+                    if isinstance(plan, Plan):
+                        self._start_following(plan, pose, inp.now_s)
+                        self.message = (f"no way seen to the goal; driving {plan.length_m:.1f} m"
+                                        f" to ({approach[0]:.2f}, {approach[1]:.2f}) to look")
+                        return 0.0, 0.0, plan
+                    self._approach = None
         if not self._in_recovery and result in _FATAL_ON_MAP:
             return self._fail(result)
         if result is NavFailure.NO_PATH and self._marked is not None:
@@ -454,18 +493,15 @@ class Navigator:
             if isinstance(result, Plan):
                 self.plan = new_plan = result
                 self.message = f"replanned on the new map: {result.length_m:.1f} m"
-        if self.controller.goal_reached(pose, self.goal):
-            self.state = NavState.SUCCEEDED
-            self.message = "goal reached"
-            return 0.0, 0.0, new_plan
+        target = self._approach if self._approach is not None else self.goal
+        if self.controller.goal_reached(pose, target):
+            return self._arrived(pose, inp, new_plan)
         self._note_progress(pose)
         cm = self._marked if self._marked is not None else self._costmap
         path = np.asarray(self.plan.waypoints, dtype=float)
         out = self.controller.compute(pose, inp.velocity, path, inp.scan, cm)
         if out.goal_reached:
-            self.state = NavState.SUCCEEDED
-            self.message = "goal reached"
-            return 0.0, 0.0, new_plan
+            return self._arrived(pose, inp, new_plan)
         if out.turning_in_place:
             self._blocked_last_s = None
             self.progress.update(pose, inp.now_s)
@@ -491,6 +527,58 @@ class Navigator:
             v, w, plan = self._next_recovery(pose, inp, replan_now=False)
             return v, w, plan if plan is not None else new_plan
         return out.v_mps, out.w_radps, new_plan
+
+    def _arrived(self, pose: Pose2D, inp: NavInput,
+                 new_plan: Plan | None) -> tuple[float, float, Plan | None]:
+        if self._approach is None:
+            self.state = NavState.SUCCEEDED
+            self.message = "goal reached"
+            return 0.0, 0.0, new_plan
+        # At the place it drove to for a closer look: plan to the goal on what the laser
+        # sees from here, or give up; the look from afar and this one were the map's
+        # second opinion, and waiting or turning will not open a door.
+        self._approach = None
+        self._mark(pose, inp.scan, inp.now_s)
+        result = self._try_plan(pose, inp.now_s)
+        if isinstance(result, Plan):
+            self._start_following(result, pose, inp.now_s)
+            self.message += ", through what the scan sees open from closer"
+            return 0.0, 0.0, result
+        self._last_failure = result
+        return self._fail(result)
+
+    def _approach_pose(self, pose: Pose2D) -> Pose2D | None:
+        """The place the robot can reach nearest the goal, facing the goal (map frame),
+        if it is within ``approach_goal_within_m`` of the goal and at least
+        ``approach_min_travel_m`` from the robot; reachable on the costmap with the scan
+        marked in, through the free space of the robot's centre (4-connected), and
+        ``approach_clearance_m`` inside it."""
+        cfg = self.config
+        cm = self._marked if self._marked is not None else self._costmap
+        assert cm is not None and self.goal is not None
+        if cfg.approach_goal_within_m <= 0:
+            return None
+        row, col, inside = cm.world_to_cell(pose[0], pose[1])
+        free = cm.free
+        if not (bool(inside) and free[row, col]):
+            return None
+        labels, _ = ndimage.label(free)
+        region = labels == labels[row, col]
+        cells = math.ceil(cfg.approach_clearance_m / cm.resolution_m - 1e-9)
+        if cells > 0:
+            region &= ndimage.binary_erosion(free, iterations=cells, border_value=0)
+        rows, cols = np.nonzero(region)
+        if rows.size == 0:
+            return None
+        xs, ys = cm.cell_to_world(rows, cols)
+        gx, gy, _ = self.goal
+        to_goal = np.hypot(xs - gx, ys - gy)
+        k = int(np.argmin(to_goal))
+        x, y = float(xs[k]), float(ys[k])
+        if to_goal[k] > cfg.approach_goal_within_m or \
+                math.hypot(x - pose[0], y - pose[1]) < cfg.approach_min_travel_m:
+            return None
+        return (x, y, math.atan2(gy - y, gx - x))
 
     def _note_progress(self, pose: Pose2D) -> None:
         ref = self._recovered_at

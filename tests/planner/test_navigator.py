@@ -233,34 +233,89 @@ def test_a_robot_stopped_in_a_doorway_predicted_shut_looks_before_failing() -> N
     assert out.state is NavState.FAILED and out.failure == NavFailure.START_OCCUPIED.value
 
 
+def _room_off_a_corridor() -> tuple[np.ndarray, np.ndarray]:
+    """A corridor (y 4.1..5.9) and, south of it, a room (x 5.2..6.8, y 0.1..4.0) whose
+    walls are flush with its door's jambs, like an office's: the prediction (first) and
+    the world with the door open (second)."""
+    shut = np.zeros((60, 120), dtype=np.int8)
+    shut[0, :] = shut[-1, :] = shut[:, 0] = shut[:, -1] = 100
+    shut[:41, :] = 100
+    shut[1:40, 54:66] = 0
+    open_door = shut.copy()
+    open_door[40, 54:66] = 0
+    return shut, open_door
+
+
+@pytest.mark.parametrize("door_open", [True, False])
+def test_a_doorway_seen_down_the_corridor_is_approached_and_looked_at_again(
+        door_open: bool) -> None:
+    """The prediction shuts the room's door. From 4.5 m down the corridor the laser sees
+    the doorway at about 10 degrees: the beams past the far jamb's side end in the room's
+    wall, so the look clears too little of the door for the robot to fit, and without an
+    approach the goal fails ``no_path`` at once. The robot drives to the place nearest
+    the goal it can reach, looks from there, and goes in through the open door; a shut
+    one it sees shut, and gives up there. Neither is a recovery."""
+    shut, open_door = _room_off_a_corridor()
+    predicted = build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG)
+    world = build_costmap(open_door if door_open else shut, RES, (0.0, 0.0, 0.0), CM_CFG)
+    goal, start = (6.0, 2.0, -math.pi / 2), (1.0, 5.0, 0.0)
+    far = _nav(approach_goal_within_m=0.0)
+    far.set_costmap(predicted)
+    far.set_goal("room", goal, 0.0)
+    log = _drive(far, world, start, steps=10)
+    assert len(log) == 1 and log[0][3].failure == NavFailure.NO_PATH.value
+    nav = _nav()
+    nav.set_costmap(predicted)
+    nav.set_goal("room", goal, 0.0)
+    log = _drive(nav, world, start, steps=900)
+    final = log[-1][3]
+    # The door leaves the robot's centre a 0.3 m band: the controller may leave the
+    # plan's margin, but not touch a jamb.
+    touch = build_costmap(open_door if door_open else shut, RES, (0.0, 0.0, 0.0),
+                          CostmapConfig(inflation_radius_m=0.8))
+    assert final.recoveries == 0 and all(touch.is_free(x, y) for x, y, _, _ in log)
+    # On the prediction, on the look from afar, and on the look at a shut door.
+    assert nav.planning_failures == (2 if door_open else 3)
+    if door_open:
+        assert final.state is NavState.SUCCEEDED, final.message
+    else:
+        assert final.state is NavState.FAILED and final.failure == NavFailure.NO_PATH.value
+        x, y, _, _ = log[-1]
+        assert abs(x - 6.0) < 0.6 and 4.1 < y < 5.0  # at the door, in the corridor
+
+
 @pytest.mark.parametrize("memory_s", [600.0, 0.0])
 def test_the_door_it_came_through_stays_open_behind_it(memory_s: float) -> None:
     """Through a door the prediction shuts, seen open, to a goal 2 m past it; the way
     back lies through the door, now in the laser's blind sector behind the robot. The
-    free space the look saw on the way in, a few seconds ago, still clears it; with no
-    memory the robot is shut in by its own map."""
+    free space the look saw on the way in, a few seconds ago, still clears it. With no
+    memory the robot is shut in by its own map until it has turned to the door: it
+    fails ``no_path`` where it stands unless it may drive up to the door and look."""
     only_north = _grid()
     only_north[0:15, 60:61] = 100
     shut = only_north.copy()
     shut[45:60, 60:61] = 100
     world = build_costmap(only_north, RES, (0.0, 0.0, 0.0), CM_CFG)
-    nav = _nav(seen_memory_s=memory_s)
-    nav.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
-    nav.set_goal("in", (8.0, 5.25, 0.0), 0.0)
-    log = _drive(nav, world, (4.5, 5.25, 0.0), steps=600)
-    assert log[-1][3].state is NavState.SUCCEEDED, log[-1][3].message
-    x, y, yaw, _ = log[-1]
-    assert abs(math.remainder(yaw, 2 * math.pi)) < 0.5  # the door is behind it
-    t = len(log) * nav.controller.control_period_s
-    nav.set_goal("out", (4.5, 5.25, math.pi), t)
-    back = _drive(nav, world, (x, y, yaw), steps=600, t0=t)
-    final = back[-1][3]
-    if memory_s > 0:
-        assert final.state is NavState.SUCCEEDED and final.recoveries == 0, final.message
-        assert all(world.is_free(x, y) for x, y, _, _ in back)
-    else:
-        assert final.state is NavState.FAILED and final.failure == NavFailure.NO_PATH.value
+    for approach_m in (3.0, 0.0):
+        nav = _nav(seen_memory_s=memory_s, approach_goal_within_m=approach_m)
+        nav.set_costmap(build_costmap(shut, RES, (0.0, 0.0, 0.0), CM_CFG))
+        nav.set_goal("in", (8.0, 5.25, 0.0), 0.0)
+        log = _drive(nav, world, (4.5, 5.25, 0.0), steps=600)
+        assert log[-1][3].state is NavState.SUCCEEDED, log[-1][3].message
+        x, y, yaw, _ = log[-1]
+        assert abs(math.remainder(yaw, 2 * math.pi)) < 0.5  # the door is behind it
+        t = len(log) * nav.controller.control_period_s
+        nav.set_goal("out", (4.5, 5.25, math.pi), t)
+        back = _drive(nav, world, (x, y, yaw), steps=600, t0=t)
+        final = back[-1][3]
         assert final.recoveries == 0
+        if memory_s > 0 or approach_m > 0:
+            assert final.state is NavState.SUCCEEDED, final.message
+            assert all(world.is_free(x, y) for x, y, _, _ in back)
+            # Remembered, the door is open on the first look; forgotten, on the second.
+            assert nav.planning_failures == (1 if memory_s > 0 else 2)
+        else:
+            assert final.state is NavState.FAILED and final.failure == NavFailure.NO_PATH.value
 
 
 def test_gives_up_as_stuck_when_nothing_helps() -> None:
