@@ -6,16 +6,17 @@ the test asserts a bound above the figures measured (README), for the run-to-run
 of a live stack whose thread timing moves the filter's resampling, so that they cannot
 get worse unseen:
 
-* localisation p95 ≤ 0.13 m (target 0.10 m; measured 0.086 m on seed 0 and 0.095 m on
-  seed 1 in one run each of this code; before each CAN cycle carried its own time,
-  0.080–0.109 m over five seed-0 runs): met, but by too little for one run a seed to
-  show the spread;
-* localisation max ≤ 0.30 m (target 0.25 m; measured 0.197 and 0.210 m, before the
-  stamping fix 0.152–0.244 m on seed 0 and 0.301 m on seed 1; CI's runs of older code
-  gave 0.285 and 0.358 m): one pose of one shut-door patrol.
+* localisation p95 ≤ 0.13 m (target 0.10 m; measured 0.070 m on seed 0 here and 0.095 m
+  on seed 1 in one run each, 0.088 and 0.104 m in two clean-clone CI runs of seed 0;
+  0.080–0.109 m over five seed-0 runs before each CAN cycle carried its own time): met
+  on most runs, missed on some;
+* localisation max ≤ 0.30 m (target 0.25 m; measured 0.170 m here, 0.216 and 0.220 m in
+  CI, 0.210 m on seed 1; before the stamping fix 0.152–0.244 m on seed 0 and 0.301 m on
+  seed 1; CI's runs of older code gave 0.285, 0.316 and 0.358 m): one pose of one
+  shut-door patrol.
 
 Recoveries are held to the one-day test's bounds, ≤ 3 a patrol on average and ≤ 8 in
-any (a navigator gives up a goal after 8): measured 0.5 and 3 (seed 0), 0.6 and 4
+any (a navigator gives up a goal after 8): measured 0.3 and 2 (seed 0), 0.6 and 4
 (seed 1), earlier 0.5 and 6, 1.1 and 5 (and a patrol of 18 that the escape from a
 contact has since fixed).
 
