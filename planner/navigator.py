@@ -535,8 +535,8 @@ class Navigator:
             self.message = "goal reached"
             return 0.0, 0.0, new_plan
         # At the place it drove to for a closer look: plan to the goal on what the laser
-        # sees from here, or give up; the look from afar and this one were the map's
-        # second opinion, and waiting or turning will not open a door.
+        # sees from here, or give up. This look faces the doorway; waiting or turning
+        # will not open a door it sees shut.
         self._approach = None
         self._mark(pose, inp.scan, inp.now_s)
         result = self._try_plan(pose, inp.now_s)
