@@ -234,7 +234,7 @@ def test_a_robot_stopped_in_a_doorway_predicted_shut_looks_before_failing() -> N
 
 
 def _room_off_a_corridor() -> tuple[np.ndarray, np.ndarray]:
-    """A corridor (y 4.1..5.9) and, south of it, a room (x 5.2..6.8, y 0.1..4.0) whose
+    """A corridor (y 4.1..5.9) and, south of it, a room (x 5.4..6.6, y 0.1..4.0) whose
     walls are flush with its door's jambs, like an office's: the prediction (first) and
     the world with the door open (second)."""
     shut = np.zeros((60, 120), dtype=np.int8)
