@@ -446,14 +446,15 @@ def build_parser() -> argparse.ArgumentParser:
     soak = sub.add_parser("soak", help="the demo's stack for days of simulated time: memory "
                           "per node, patrols, drops and stalls (a table and soak.json)")
     soak.add_argument("--out", default="out/soak")
-    soak.add_argument("--days", type=int, default=30)
+    soak.add_argument("--days", type=int, default=30,
+                      help="at least 2: memory is compared between the first day and the last")
     soak.add_argument("--patrols-per-day", type=int, default=4)
     soak.add_argument("--seed", type=int, default=0)
     soak.add_argument("--rtf", type=float, default=12.0)
     soak.add_argument("--sample-period-s", type=float, default=5.0,
                       help="wall seconds between two rounds of node stats")
     soak.add_argument("--warm-patrols", type=int, default=3,
-                      help="compare memory from the end of this many patrols")
+                      help="count stalls from the end of this many patrols")
     soak.set_defaults(func=cmd_soak)
 
     mp = sub.add_parser("map", help="FreMEn grid files").add_subparsers(dest="map_cmd", required=True)

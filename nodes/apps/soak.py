@@ -5,10 +5,13 @@ dropped, the stack stalling.
 The stack, its config and its observer are the demo's (:mod:`nodes.apps.demo`). Every
 ``sample_period_s`` of wall time each node is asked for its stats (``{ns}/@node/<name>/
 stats``: resident memory, drops by reason); the clock's arrivals give the stalls (a
-wall-time gap over 1 s between two clock messages). Memory is compared between the first
-samples once ``warm_patrols`` patrols are reported (warm: maps loaded, fields built, the
-planner's costmaps made): the peak over their first third against the peak over their
-last.
+wall-time gap over 1 s between two clock messages), counted once ``warm_patrols``
+patrols are reported (maps loaded, fields built, the planner's costmaps made). Memory is
+compared between whole simulated days, each node's peak over the first day against its
+peak over the last: a node's RSS swings by tens of MB with what it is doing (the
+planner's with the looks and plans at a shut door, which it gives back to the system
+after the patrol), so only the same day's work, patrol for patrol, tells a leak from a
+busier stretch.
 """
 
 from __future__ import annotations
@@ -45,10 +48,9 @@ class SoakConfig:
         out: where the log, the stack config and ``soak.json`` go.
         days, patrols_per_day, seed, real_time_factor: as the demo's.
         sample_period_s: wall seconds between two rounds of node stats.
-        warm_patrols: memory is compared from the end of this many patrols: the first
+        warm_patrols: stalls are counted from the end of this many patrols: the first
             meet new maps (the floor plan, then the first predictions), whose fields and
-            costmaps the nodes build and keep; the planner's RSS rises over the first
-            three patrols (the day's three door states) and then stays within a few MB.
+            costmaps the nodes build, and stall the clock while they do.
     """
 
     out: Path = Path("out/soak")
@@ -60,6 +62,9 @@ class SoakConfig:
     warm_patrols: int = 3
 
     def __post_init__(self) -> None:
+        if self.days < 2:
+            raise ValueError("days must be at least 2: memory is compared between the first "
+                             "day and the last")
         if not 0 < self.warm_patrols < self.days * self.patrols_per_day:
             raise ValueError("warm_patrols must be at least 1 and fewer than the patrols")
 
@@ -105,22 +110,23 @@ class ClockGaps:
         self._sub.undeclare()
 
 
-def soak_figures(warm: dict[str, int], end: dict[str, int], patrols: int, wanted: int,
+def soak_figures(first: dict[str, int], last: dict[str, int], patrols: int, wanted: int,
                  dropped: dict[str, int], stalls: int, longest_s: float,
                  docked: int | None = None) -> list[Figure]:
-    """The soak's figures: RSS per node (warm and end, MB), the worst growth (%),
-    patrols reported and (``docked``) those that ended on the dock, drops, stalls."""
+    """The soak's figures: RSS per node (peak over the first and the last day, MB), the
+    worst growth (%), patrols reported and (``docked``) those that ended on the dock,
+    drops, stalls."""
     figs: list[Figure] = []
     growth = []
-    for node in sorted(warm):
-        if node not in end:
+    for node in sorted(first):
+        if node not in last:
             continue
-        g = 100.0 * (end[node] - warm[node]) / warm[node]
+        g = 100.0 * (last[node] - first[node]) / first[node]
         growth.append(g)
-        figs.append(Figure(f"RSS {node}: peak warm -> peak end", end[node] / 1e6, "MB",
-                           f"<= {warm[node] * (1 + MAX_RSS_GROWTH_PCT / 100) / 1e6:.1f}"))
+        figs.append(Figure(f"RSS {node}: peak first day -> peak last day", last[node] / 1e6,
+                           "MB", f"<= {first[node] * (1 + MAX_RSS_GROWTH_PCT / 100) / 1e6:.1f}"))
     figs += [
-        Figure("RSS growth once warm, worst node", max(growth, default=0.0), "%",
+        Figure("RSS growth first day -> last day, worst node", max(growth, default=0.0), "%",
                f"<= {MAX_RSS_GROWTH_PCT:g}"),
         Figure("patrols completed", patrols, "", f">= {wanted}"),
         Figure("patrols that ended on the dock", patrols if docked is None else docked, "",
@@ -132,14 +138,13 @@ def soak_figures(warm: dict[str, int], end: dict[str, int], patrols: int, wanted
     return figs
 
 
-def _peak(samples: list[dict[str, Any]], node: str, early: bool) -> int | None:
-    """The node's highest RSS (bytes) over the first (``early``) or the last third of
-    the warm samples. A node's RSS swings with what it is doing (the planner's by tens
-    of MB between a plan and the next): a leak shows as a rising peak, not as the
-    difference of two single samples."""
-    k = max(1, len(samples) // 3)
-    window = samples[:k] if early else samples[-k:]
-    values = [x["stats"][node]["rss_bytes"] for x in window if node in x["stats"]]
+def _day_peak(samples: list[dict[str, Any]], node: str, day: int, patrols_per_day: int,
+              days: int) -> int | None:
+    """The node's highest RSS (bytes) over the samples taken while the patrols of
+    ``day`` (0-based) ran; the samples after the last patrol count to the last day. A
+    leak shows as a rising peak, not as the difference of two single samples."""
+    values = [x["stats"][node]["rss_bytes"] for x in samples
+              if node in x["stats"] and min(x["patrols"] // patrols_per_day, days - 1) == day]
     return max(values) if values else None
 
 
@@ -208,16 +213,17 @@ def run_soak(cfg: SoakConfig) -> int:
               file=sys.stderr)
         return 1
     first, warm, last = samples[0]["stats"], samples[warm_at]["stats"], samples[-1]["stats"]
+    ppd = cfg.patrols_per_day
     rss = {n: {"start": first.get(n, {}).get("rss_bytes"),
-               "warm": _peak(samples[warm_at:], n, early=True),
-               "end": _peak(samples[warm_at:], n, early=False)} for n in warm}
+               "first_day": _day_peak(samples, n, 0, ppd, cfg.days),
+               "last_day": _day_peak(samples, n, cfg.days - 1, ppd, cfg.days)} for n in warm}
     dropped: dict[str, int] = {}
     for s in last.values():
         for reason, n in s["drops"].items():
             dropped[reason] = dropped.get(reason, 0) + int(n)
     restarted = sorted(n for n in warm if n in last and last[n]["pid"] != warm[n]["pid"])
-    figures = soak_figures({n: v["warm"] for n, v in rss.items() if v["warm"]},
-                           {n: v["end"] for n, v in rss.items() if v["end"]},
+    figures = soak_figures({n: v["first_day"] for n, v in rss.items() if v["first_day"]},
+                           {n: v["last_day"] for n, v in rss.items() if v["last_day"]},
                            samples[-1]["patrols"], demo.patrols, dropped, len(gaps.stalls),
                            gaps.longest_s, sum(bool(r.docked) for r in reports))
     start_s = parse_time(demo.start, utc)
