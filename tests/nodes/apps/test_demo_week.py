@@ -6,12 +6,12 @@ the test asserts a bound above the figures measured (README), for the run-to-run
 of a live stack whose thread timing moves the filter's resampling, so that they cannot
 get worse unseen:
 
-* localisation p95 ≤ 0.13 m (target 0.10 m; measured 0.070 m on seed 0 here and 0.095 m
-  on seed 1 in one run each, 0.088 and 0.104 m in two clean-clone CI runs of seed 0;
-  0.080–0.109 m over five seed-0 runs before each CAN cycle carried its own time): met
-  on most runs, missed on some;
-* localisation max ≤ 0.30 m (target 0.25 m; measured 0.170 m here, 0.216 and 0.220 m in
-  CI, 0.210 m on seed 1; before the stamping fix 0.152–0.244 m on seed 0 and 0.301 m on
+* localisation p95 ≤ 0.13 m (target 0.10 m; measured 0.070 and 0.091 m on seed 0 here
+  and 0.095 m on seed 1; 0.088, 0.104, 0.112 and 0.1006 m in four clean-clone CI runs
+  of seed 0; 0.080–0.109 m over five seed-0 runs before each CAN cycle carried its own
+  time): met here, missed in three of the four CI runs;
+* localisation max ≤ 0.30 m (target 0.25 m; measured 0.170 and 0.190 m here, 0.167–
+  0.220 m in CI, 0.210 m on seed 1; before the stamping fix 0.152–0.244 m on seed 0 and 0.301 m on
   seed 1; CI's runs of older code gave 0.285, 0.316 and 0.358 m): one pose of one
   shut-door patrol.
 
