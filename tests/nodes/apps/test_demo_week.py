@@ -11,9 +11,9 @@ get worse unseen:
   of seed 0; 0.080–0.109 m over five seed-0 runs before each CAN cycle carried its own
   time): met here, missed in three of the four CI runs;
 * localisation max ≤ 0.30 m (target 0.25 m; measured 0.170 and 0.190 m here, 0.167–
-  0.220 m in CI, 0.210 m on seed 1; before the stamping fix 0.152–0.244 m on seed 0 and 0.301 m on
-  seed 1; CI's runs of older code gave 0.285, 0.316 and 0.358 m): one pose of one
-  shut-door patrol.
+  0.220 m in CI, 0.210 m on seed 1; before the stamping fix 0.152–0.244 m on seed 0
+  and 0.301 m on seed 1; CI's runs of older code gave 0.285, 0.316 and 0.358 m): one
+  pose of one shut-door patrol.
 
 Recoveries are held to the one-day test's bounds, ≤ 3 a patrol on average and ≤ 8 in
 any (a navigator gives up a goal after 8): measured 0.3 and 2 (seed 0), 0.6 and 4
