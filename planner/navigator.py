@@ -409,13 +409,10 @@ class Navigator:
             # robot, or around it when it stands in the doorway. Plan once more on what
             # the laser sees (not a recovery: nothing moves); only if that fails too is
             # the goal unreachable.
-            self._mark(pose, inp.scan, inp.now_s)
-            result = self._try_plan(pose, inp.now_s)
-            if isinstance(result, Plan):
-                self._start_following(result, pose, inp.now_s)
-                self.message += ", through what the scan sees open"
-                return 0.0, 0.0, result
-            self._last_failure = result
+            looked = self._look_and_plan(pose, inp, "open")
+            if isinstance(looked, Plan):
+                return 0.0, 0.0, looked
+            result = looked
             if result is NavFailure.NO_PATH and not self._approached:
                 self._approached = True
                 approach = self._approach_pose(pose)
@@ -538,14 +535,22 @@ class Navigator:
         # sees from here, or give up. This look faces the doorway; waiting or turning
         # will not open a door it sees shut.
         self._approach = None
+        looked = self._look_and_plan(pose, inp, "open from closer")
+        if isinstance(looked, Plan):
+            return 0.0, 0.0, looked
+        return self._fail(looked)
+
+    def _look_and_plan(self, pose: Pose2D, inp: NavInput, seen: str) -> Plan | NavFailure:
+        """Put this scan into the map (:meth:`_mark`) and plan on it: the plan, being
+        followed, or the failure (kept as the last)."""
         self._mark(pose, inp.scan, inp.now_s)
         result = self._try_plan(pose, inp.now_s)
         if isinstance(result, Plan):
             self._start_following(result, pose, inp.now_s)
-            self.message += ", through what the scan sees open from closer"
-            return 0.0, 0.0, result
+            self.message += f", through what the scan sees {seen}"
+            return result
         self._last_failure = result
-        return self._fail(result)
+        return result
 
     def _approach_pose(self, pose: Pose2D) -> Pose2D | None:
         """The place the robot can reach nearest the goal, facing the goal (map frame),
