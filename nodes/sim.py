@@ -51,6 +51,11 @@ class SimNodeConfig:
         warp_hours: warps end at the next of these local hours (the patrol schedule's).
         laser_drop_period_s: fault injection, sim s: the laser drops its TCP clients this
             often (0: never).
+        max_stack_lag_s: the clock runs at most this many sim seconds ahead of the
+            newest ``{ns}/pose`` stamp (0: it does not wait for the localiser; see
+            :class:`RunnerConfig`). Faster than real time this is what keeps a node that
+            a busy machine stalls for a moment from waking to seconds of unseen motion.
+        stack_silent_wall_s: a localiser silent this many wall seconds is not waited for.
     """
 
     world_path: str = "configs/office.yaml"
@@ -70,6 +75,8 @@ class SimNodeConfig:
     warp_align_s: float = 0.0
     warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
+    max_stack_lag_s: float = 2.0
+    stack_silent_wall_s: float = 3.0
 
     def __post_init__(self) -> None:
         if not (self.tick_period_s > 0 and self.max_clock_step_s > 0):
@@ -79,7 +86,9 @@ class SimNodeConfig:
     def runner(self) -> RunnerConfig:
         return RunnerConfig(self.real_time_factor, self.warp_when_docked_s, self.warp_idle_s,
                             self.warp_idle_wall_s, self.warp_align_s, self.warp_hours,
-                            self.laser_drop_period_s)
+                            self.laser_drop_period_s,
+                            max_stack_lag_s=self.max_stack_lag_s,
+                            stack_silent_wall_s=self.stack_silent_wall_s)
 
 
 def build_robot(stack: StackConfig, cfg: SimNodeConfig) -> SimulatedRobot:
@@ -124,10 +133,15 @@ class SimNode(Node):
         self.runner = SimRunner(self.sim, self.cfg.runner(), time.monotonic())
         # No warp while a patrol is under way, even before it has moved the robot.
         self.subscribe(keys.PATROL_STATE, self.on_patrol_state, latched=True)
+        if cfg.max_stack_lag_s > 0:
+            self.subscribe(keys.POSE, self.on_pose)
         self.spawn(self.loop, "physics")
 
     def on_patrol_state(self, msg: Any) -> None:
         self.runner.hold_warps = int(msg.state) != 0  # not IDLE
+
+    def on_pose(self, msg: Any) -> None:
+        self.runner.stack_answered(messages.stamp_to_s(msg.header.stamp), time.monotonic())
 
     def publish(self) -> None:
         t = self.sim.t_s
@@ -151,7 +165,9 @@ class SimNode(Node):
                 self.log.info("fault injection: dropped the laser's TCP clients")
             self.publish()
             if tick.report is not None:
-                self.log.info("sim time %.1f, achieved real-time factor %.1f", *tick.report)
+                self.log.info("sim time %.1f, achieved real-time factor %.1f; waited for the "
+                              "localiser %d times, %.1f s in all", *tick.report,
+                              runner.stack_waits, runner.stack_wait_wall_s)
             self._stop.wait(max(0.0, period - (time.monotonic() - tick_start)))
 
     def close(self) -> None:

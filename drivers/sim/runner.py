@@ -4,7 +4,13 @@
 :class:`~drivers.sim.robot.SimulatedRobot` to the sim time ``real_time_factor`` asks for.
 When the simulation cannot keep up (more than ``max_lag_s`` behind) it re-anchors the
 wall-to-sim mapping and runs as fast as it can, rather than spiral into ever longer
-ticks. It also decides the warps (the world jumps ahead while the robot idles on the
+ticks. With ``max_stack_lag_s``, it also waits for the stack: the sim clock runs no more
+than that far ahead of the newest stamp the stack has answered with (the localiser's
+pose, :meth:`SimRunner.stack_answered`), so that a node stalled for a moment on a busy
+machine sees the world stand still, as it would if the machine were ``real_time_factor``
+times faster, instead of waking up seconds of robot motion later. A stack that has not
+answered for ``stack_silent_wall_s`` is not waited for (it may have died, or not started).
+It also decides the warps (the world jumps ahead while the robot idles on the
 dock), the laser's fault injection (drop its clients every ``laser_drop_period_s``) and
 when to report the achieved real-time factor. The caller applies the outputs.
 
@@ -41,6 +47,10 @@ class RunnerConfig:
         report_period_s: wall seconds between real-time-factor reports.
         max_lag_s: sim seconds behind schedule after which the schedule is re-anchored.
         max_advance_s: sim seconds one tick may advance at most.
+        max_stack_lag_s: sim seconds the clock may run ahead of the stack's newest answer
+            (0: it does not wait for the stack).
+        stack_silent_wall_s: wall seconds without an answer after which the stack is no
+            longer waited for.
     """
 
     real_time_factor: float = 1.0
@@ -53,10 +63,14 @@ class RunnerConfig:
     report_period_s: float = 10.0
     max_lag_s: float = 1.0
     max_advance_s: float = 5.0
+    max_stack_lag_s: float = 0.0
+    stack_silent_wall_s: float = 3.0
 
     def __post_init__(self) -> None:
         if not self.real_time_factor > 0:
             raise ValueError("real_time_factor must be positive")
+        if self.max_stack_lag_s < 0 or not self.stack_silent_wall_s > 0:
+            raise ValueError("max_stack_lag_s must be >= 0 and stack_silent_wall_s > 0")
         if min(self.warp_when_docked_s, self.laser_drop_period_s, self.warp_align_s,
                self.warp_idle_wall_s) < 0:
             raise ValueError("warp_when_docked_s, warp_idle_wall_s, warp_align_s and "
@@ -92,15 +106,53 @@ class SimRunner:
                            if cfg.laser_drop_period_s > 0 else None)
         self._max_steps = max(1, int(cfg.max_advance_s / robot.step_s))
         self.warps = 0
+        self._answer_t: float | None = None
+        self._answer_wall = -float("inf")
+        self._answers_from = -float("inf")
+        #: Ticks on which, and wall seconds for which, the clock waited for the stack.
+        self.stack_waits = 0
+        self.stack_wait_wall_s = 0.0
+        self._waiting_since: float | None = None
+
+    def stack_answered(self, t_s: float, wall_s: float) -> None:
+        """The stack answered with a message stamped ``t_s`` (sim time), received at
+        ``wall_s``. Stamps older than one already seen, or from before the last warp,
+        are ignored."""
+        if t_s < self._answers_from:
+            return
+        if self._answer_t is None or t_s > self._answer_t:
+            self._answer_t = t_s
+        self._answer_wall = wall_s
+
+    def _stack_limit(self, wall_s: float) -> float | None:
+        """The sim time the clock may reach now, or None when the stack is not waited
+        for."""
+        cfg = self.cfg
+        if (cfg.max_stack_lag_s <= 0 or self._answer_t is None
+                or wall_s - self._answer_wall > cfg.stack_silent_wall_s):
+            return None
+        return self._answer_t + cfg.max_stack_lag_s
 
     def tick(self, wall_s: float) -> Tick:
         r, cfg = self.robot, self.cfg
         target = self._sim0 + (wall_s - self._wall0) * cfg.real_time_factor
-        r.advance_to(target, max_steps=self._max_steps)
+        limit = self._stack_limit(wall_s)
+        waiting = limit is not None and limit < target
+        if waiting and limit is not None:
+            self._note_wait(wall_s)
+            r.advance_to(max(r.t_s, limit), max_steps=self._max_steps)
+        else:
+            self._waiting_since = None
+            r.advance_to(target, max_steps=self._max_steps)
         if target - r.t_s > cfg.max_lag_s:
+            # Behind schedule (slow ticks, or waiting for the stack): start afresh rather
+            # than rush the stack through the backlog afterwards.
             self._wall0, self._sim0 = wall_s, r.t_s
         warped = self._maybe_warp(wall_s)
         self._sim0 += warped
+        if warped:
+            # An answer from before the jump says nothing about keeping up after it.
+            self._answer_t, self._answers_from = None, r.t_s
         drop = False
         if self._next_drop is not None and r.t_s >= self._next_drop:
             drop = True
@@ -112,6 +164,13 @@ class SimRunner:
             self._report_at = wall_s + cfg.report_period_s
             self._report_sim, self._report_wall = r.t_s, wall_s
         return Tick(r.t_s, warped, drop, report)
+
+    def _note_wait(self, wall_s: float) -> None:
+        if self._waiting_since is None:
+            self.stack_waits += 1
+        else:
+            self.stack_wait_wall_s += wall_s - self._waiting_since
+        self._waiting_since = wall_s
 
     def _maybe_warp(self, wall_s: float) -> float:
         cfg, r = self.cfg, self.robot

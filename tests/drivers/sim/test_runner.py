@@ -11,6 +11,12 @@ from drivers.sim.runner import RunnerConfig, SimRunner
 from tests.drivers.sim.fixtures import box_sim
 
 
+def at(t_s: float) -> object:
+    """Equal to ``t_s`` within a millisecond (the physics steps 20 ms; a relative
+    tolerance would be hours at Unix times)."""
+    return pytest.approx(t_s, abs=1e-3)
+
+
 def robot(pose: Pose2D | None = None) -> SimulatedRobot:
     return SimulatedRobot(box_sim(), serve=False, start_pose=pose)
 
@@ -19,8 +25,8 @@ def test_follows_the_wall_clock_at_the_real_time_factor() -> None:
     r = robot()
     t0 = r.t_s
     run = SimRunner(r, RunnerConfig(real_time_factor=2.0), wall_s=100.0)
-    assert run.tick(100.5).t_s == pytest.approx(t0 + 1.0)
-    assert run.tick(101.0).t_s == pytest.approx(t0 + 2.0)
+    assert run.tick(100.5).t_s == at(t0 + 1.0)
+    assert run.tick(101.0).t_s == at(t0 + 2.0)
 
 
 def test_aligned_warps_end_on_the_hour_of_local_time() -> None:
@@ -56,8 +62,8 @@ def test_falling_behind_re_anchors_instead_of_spiralling() -> None:
     t0 = r.t_s
     # 5 s of sim time per tick at most: asked for 100 s, it does 5 and starts afresh.
     run = SimRunner(r, RunnerConfig(real_time_factor=100.0, max_advance_s=5.0), wall_s=0.0)
-    assert run.tick(1.0).t_s == pytest.approx(t0 + 5.0)
-    assert run.tick(1.01).t_s == pytest.approx(t0 + 6.0)  # 0.01 s later, at 100x
+    assert run.tick(1.0).t_s == at(t0 + 5.0)
+    assert run.tick(1.01).t_s == at(t0 + 6.0)  # 0.01 s later, at 100x
 
 
 def test_warps_after_idling_on_the_dock_and_not_while_driving() -> None:
@@ -103,3 +109,68 @@ def test_no_warp_while_held_nor_before_the_wall_time_idle() -> None:
     warps = [(w, run.tick(w).warped_s) for w in (t_free + 0.1 * k for k in range(1, 40))]
     first = next(w for w, jump in warps if jump)
     assert first - t_free >= 3.0
+
+
+def test_the_clock_waits_for_a_stack_that_lags_and_then_runs_on_at_its_rate() -> None:
+    r = robot()
+    t0 = r.t_s
+    cfg = RunnerConfig(real_time_factor=10.0, max_stack_lag_s=2.0, stack_silent_wall_s=3.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    run.stack_answered(t0, wall_s=0.0)
+    # 10 s of sim time are due after 1 wall s, but the stack last answered at t0.
+    assert run.tick(1.0).t_s == at(t0 + 2.0)
+    assert run.tick(1.5).t_s == at(t0 + 2.0)
+    assert run.stack_waits == 1 and run.stack_wait_wall_s == pytest.approx(0.5)
+    # It answers for t0 + 1.9: the clock may reach t0 + 3.9 and then keeps the rate from
+    # there, not rushing through the 13 s it fell behind.
+    run.stack_answered(t0 + 1.9, wall_s=1.6)
+    assert run.tick(1.6).t_s == at(t0 + 3.0)
+    run.stack_answered(t0 + 3.0, wall_s=1.6)
+    assert run.tick(1.7).t_s == at(t0 + 4.0)
+    assert run.stack_waits == 1
+    # An older stamp than one already seen does not pull the limit back.
+    run.stack_answered(t0, wall_s=1.7)
+    assert run.tick(1.75).t_s == at(t0 + 4.5)
+
+
+def test_a_silent_stack_is_not_waited_for() -> None:
+    r = robot()
+    t0 = r.t_s
+    cfg = RunnerConfig(real_time_factor=10.0, max_stack_lag_s=2.0, stack_silent_wall_s=3.0,
+                       max_advance_s=30.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    assert run.tick(0.5).t_s == at(t0 + 5.0)  # nothing heard yet: no wait
+    run.stack_answered(t0 + 5.0, wall_s=0.5)
+    assert run.tick(1.5).t_s == at(t0 + 7.0)  # waits
+    # Silent for more than 3 wall s (the localiser died): the clock runs at its rate.
+    assert run.tick(3.6).t_s == at(t0 + 7.0 + 10.0 * (3.6 - 1.5))
+    off = SimRunner(robot(), RunnerConfig(real_time_factor=10.0), wall_s=0.0)
+    off.stack_answered(off.robot.t_s, wall_s=0.0)
+    assert off.tick(0.5).t_s == at(off.robot.t0_s + 5.0)  # waiting is off
+
+
+def test_a_warp_forgets_the_stacks_last_answer() -> None:
+    r = robot()
+    cfg = RunnerConfig(real_time_factor=10.0, warp_when_docked_s=600.0, warp_idle_s=2.0,
+                       max_stack_lag_s=2.0)
+    run = SimRunner(r, cfg, wall_s=0.0)
+    answered, wall = r.t_s, 0.0
+    for k in range(1, 40):
+        wall = 0.1 * k
+        run.stack_answered(answered, wall_s=wall)
+        tick = run.tick(wall)
+        answered = tick.t_s  # a stack that keeps up
+        if tick.warped_s:
+            break
+    assert run.warps == 1
+    jumped = tick.t_s
+    # A pose stamped before the jump arrives late: the clock still runs.
+    run.stack_answered(jumped - 600.0, wall_s=wall + 0.05)
+    assert run.tick(wall + 0.1).t_s == at(jumped + 1.0)
+
+
+def test_bad_stack_pacing_is_refused() -> None:
+    with pytest.raises(ValueError):
+        RunnerConfig(max_stack_lag_s=-1.0)
+    with pytest.raises(ValueError):
+        RunnerConfig(stack_silent_wall_s=0.0)
