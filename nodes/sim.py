@@ -51,10 +51,13 @@ class SimNodeConfig:
         warp_hours: warps end at the next of these local hours (the patrol schedule's).
         laser_drop_period_s: fault injection, sim s: the laser drops its TCP clients this
             often (0: never).
-        max_stack_lag_s: the clock runs at most this many sim seconds ahead of the
-            newest ``{ns}/pose`` stamp (0: it does not wait for the localiser; see
-            :class:`RunnerConfig`). Faster than real time this is what keeps a node that
-            a busy machine stalls for a moment from waking to seconds of unseen motion.
+        max_stack_lag_s: once the clock is this many sim seconds ahead of the newest
+            ``{ns}/pose`` stamp, it slows to ``lagging_real_time_factor`` until the
+            localiser catches up (0: never; see :class:`RunnerConfig`). Faster than real
+            time this keeps a node that a busy machine stalls for a moment from waking
+            to many seconds of unseen motion.
+        lagging_real_time_factor: the clock's rate meanwhile (1: real time, at which the
+            devices stream as on the robot).
         stack_silent_wall_s: a localiser silent this many wall seconds is not waited for.
     """
 
@@ -76,6 +79,7 @@ class SimNodeConfig:
     warp_hours: tuple[float, ...] = ()
     laser_drop_period_s: float = 0.0
     max_stack_lag_s: float = 2.0
+    lagging_real_time_factor: float = 1.0
     stack_silent_wall_s: float = 3.0
 
     def __post_init__(self) -> None:
@@ -88,6 +92,7 @@ class SimNodeConfig:
                             self.warp_idle_wall_s, self.warp_align_s, self.warp_hours,
                             self.laser_drop_period_s,
                             max_stack_lag_s=self.max_stack_lag_s,
+                            lagging_real_time_factor=self.lagging_real_time_factor,
                             stack_silent_wall_s=self.stack_silent_wall_s)
 
 
@@ -165,7 +170,7 @@ class SimNode(Node):
                 self.log.info("fault injection: dropped the laser's TCP clients")
             self.publish()
             if tick.report is not None:
-                self.log.info("sim time %.1f, achieved real-time factor %.1f; waited for the "
+                self.log.info("sim time %.1f, achieved real-time factor %.1f; slowed for the "
                               "localiser %d times, %.1f s in all", *tick.report,
                               runner.stack_waits, runner.stack_wait_wall_s)
             self._stop.wait(max(0.0, period - (time.monotonic() - tick_start)))

@@ -4,12 +4,14 @@
 :class:`~drivers.sim.robot.SimulatedRobot` to the sim time ``real_time_factor`` asks for.
 When the simulation cannot keep up (more than ``max_lag_s`` behind) it re-anchors the
 wall-to-sim mapping and runs as fast as it can, rather than spiral into ever longer
-ticks. With ``max_stack_lag_s``, it also waits for the stack: the sim clock runs no more
-than that far ahead of the newest stamp the stack has answered with (the localiser's
-pose, :meth:`SimRunner.stack_answered`), so that a node stalled for a moment on a busy
-machine sees the world stand still, as it would if the machine were ``real_time_factor``
-times faster, instead of waking up seconds of robot motion later. A stack that has not
-answered for ``stack_silent_wall_s`` is not waited for (it may have died, or not started).
+ticks. With ``max_stack_lag_s``, it also waits for the stack: once the sim clock is that
+far ahead of the newest stamp the stack has answered with (the localiser's pose,
+:meth:`SimRunner.stack_answered`), it slows to ``lagging_real_time_factor`` (real time)
+until the stack catches up. A node that a busy machine stalls for a wall second then
+misses a second of the robot's motion, as on the robot, not ``real_time_factor``
+seconds. The clock slows rather than stops, so that the emulated devices keep streaming
+and no driver watchdog sees them fall silent. A stack that has not answered for
+``stack_silent_wall_s`` is not waited for (it may have died, or not started).
 It also decides the warps (the world jumps ahead while the robot idles on the
 dock), the laser's fault injection (drop its clients every ``laser_drop_period_s``) and
 when to report the achieved real-time factor. The caller applies the outputs.
@@ -48,7 +50,9 @@ class RunnerConfig:
         max_lag_s: sim seconds behind schedule after which the schedule is re-anchored.
         max_advance_s: sim seconds one tick may advance at most.
         max_stack_lag_s: sim seconds the clock may run ahead of the stack's newest answer
-            (0: it does not wait for the stack).
+            at full rate (0: it does not wait for the stack).
+        lagging_real_time_factor: the clock's rate while the stack lags that far
+            (at most ``real_time_factor``).
         stack_silent_wall_s: wall seconds without an answer after which the stack is no
             longer waited for.
     """
@@ -64,13 +68,16 @@ class RunnerConfig:
     max_lag_s: float = 1.0
     max_advance_s: float = 5.0
     max_stack_lag_s: float = 0.0
+    lagging_real_time_factor: float = 1.0
     stack_silent_wall_s: float = 3.0
 
     def __post_init__(self) -> None:
         if not self.real_time_factor > 0:
             raise ValueError("real_time_factor must be positive")
-        if self.max_stack_lag_s < 0 or not self.stack_silent_wall_s > 0:
-            raise ValueError("max_stack_lag_s must be >= 0 and stack_silent_wall_s > 0")
+        if (self.max_stack_lag_s < 0 or not self.stack_silent_wall_s > 0
+                or not self.lagging_real_time_factor > 0):
+            raise ValueError("max_stack_lag_s must be >= 0, stack_silent_wall_s and "
+                             "lagging_real_time_factor > 0")
         if min(self.warp_when_docked_s, self.laser_drop_period_s, self.warp_align_s,
                self.warp_idle_wall_s) < 0:
             raise ValueError("warp_when_docked_s, warp_idle_wall_s, warp_align_s and "
@@ -109,10 +116,14 @@ class SimRunner:
         self._answer_t: float | None = None
         self._answer_wall = -float("inf")
         self._answers_from = -float("inf")
-        #: Ticks on which, and wall seconds for which, the clock waited for the stack.
+        #: Times, and wall seconds for which, the clock slowed for the stack.
         self.stack_waits = 0
         self.stack_wait_wall_s = 0.0
         self._waiting_since: float | None = None
+        self._last_wall = wall_s
+        #: While the stack lags: the sim time the slowed clock has reached (it moves on
+        #: by less than a physics step a tick, which a target of ``t_s + dt`` would lose).
+        self._slow_t: float | None = None
 
     def stack_answered(self, t_s: float, wall_s: float) -> None:
         """The stack answered with a message stamped ``t_s`` (sim time), received at
@@ -137,17 +148,19 @@ class SimRunner:
         r, cfg = self.robot, self.cfg
         target = self._sim0 + (wall_s - self._wall0) * cfg.real_time_factor
         limit = self._stack_limit(wall_s)
-        waiting = limit is not None and limit < target
-        if waiting and limit is not None:
+        if limit is not None and limit < target:
             self._note_wait(wall_s)
-            r.advance_to(max(r.t_s, limit), max_steps=self._max_steps)
+            dt = max(0.0, wall_s - self._last_wall) * cfg.lagging_real_time_factor
+            self._slow_t = max(limit, (r.t_s if self._slow_t is None else self._slow_t) + dt)
+            r.advance_to(min(target, self._slow_t), max_steps=self._max_steps)
+            self._wall0, self._sim0 = wall_s, r.t_s  # full rate resumes from here
         else:
-            self._waiting_since = None
+            self._waiting_since = self._slow_t = None
             r.advance_to(target, max_steps=self._max_steps)
         if target - r.t_s > cfg.max_lag_s:
-            # Behind schedule (slow ticks, or waiting for the stack): start afresh rather
-            # than rush the stack through the backlog afterwards.
+            # Behind schedule: start afresh rather than rush through the backlog.
             self._wall0, self._sim0 = wall_s, r.t_s
+        self._last_wall = wall_s
         warped = self._maybe_warp(wall_s)
         self._sim0 += warped
         if warped:

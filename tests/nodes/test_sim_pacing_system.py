@@ -1,4 +1,4 @@
-"""The sim node waits for a localiser that falls behind, in its own process on loopback.
+"""The sim node slows for a localiser that falls behind, in its own process on loopback.
 
 ``python -m nodes.cli node sim`` at 10x, and this test in the localiser's place: it
 answers on ``{ns}/pose`` with a stamp that stops advancing (a localiser stalled on a busy
@@ -105,7 +105,7 @@ def pose_payload(t_s: float) -> bytes:
         header=m.header(t_s, "map"), pose=pwc), keys.POSE.msgtype)
 
 
-def test_the_clock_waits_for_a_stalled_localiser_and_not_for_a_dead_one(
+def test_the_clock_slows_for_a_stalled_localiser_and_not_for_a_dead_one(
         sim: tuple[zenoh.Session, Clock]) -> None:
     session, clock = sim
     pub = session.declare_publisher(keys.POSE.key(NS))
@@ -121,13 +121,14 @@ def test_the_clock_waits_for_a_stalled_localiser_and_not_for_a_dead_one(
     answering = threading.Thread(target=answer, daemon=True)
     answering.start()
     try:
-        # At 10x, 1.5 wall s would be 15 s of sim time; the clock stops 2 s past the stall.
+        # At 10x, 1.5 wall s would be 15 s of sim time; 2 s past the stall the clock
+        # slows to real time, at which the devices go on streaming.
         wait_until(lambda: clock.now() >= stalled_at + MAX_LAG_S - 0.1, timeout_s=5.0,
                    what="the clock to reach the stall's allowance")
-        held_from = clock.now()
+        slowed_from = clock.now()
         stop.wait(1.5)
-        assert clock.now() <= stalled_at + MAX_LAG_S + 0.1, "the clock ran on past the stall"
-        assert clock.now() - held_from < 0.2
+        ran = clock.now() - slowed_from
+        assert 0.5 < ran < 3.0, f"{ran:.2f} s of sim time in 1.5 wall s: not about real time"
     finally:
         stop.set()
         answering.join()

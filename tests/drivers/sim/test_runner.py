@@ -111,26 +111,28 @@ def test_no_warp_while_held_nor_before_the_wall_time_idle() -> None:
     assert first - t_free >= 3.0
 
 
-def test_the_clock_waits_for_a_stack_that_lags_and_then_runs_on_at_its_rate() -> None:
+def test_the_clock_slows_to_real_time_for_a_stack_that_lags() -> None:
     r = robot()
     t0 = r.t_s
     cfg = RunnerConfig(real_time_factor=10.0, max_stack_lag_s=2.0, stack_silent_wall_s=3.0)
     run = SimRunner(r, cfg, wall_s=0.0)
     run.stack_answered(t0, wall_s=0.0)
-    # 10 s of sim time are due after 1 wall s, but the stack last answered at t0.
+    # 10 s of sim time are due after 1 wall s, but the stack last answered at t0: the
+    # clock runs to t0 + 2 and then at real time (lagging_real_time_factor 1).
     assert run.tick(1.0).t_s == at(t0 + 2.0)
-    assert run.tick(1.5).t_s == at(t0 + 2.0)
-    assert run.stack_waits == 1 and run.stack_wait_wall_s == pytest.approx(0.5)
-    # It answers for t0 + 1.9: the clock may reach t0 + 3.9 and then keeps the rate from
-    # there, not rushing through the 13 s it fell behind.
-    run.stack_answered(t0 + 1.9, wall_s=1.6)
-    assert run.tick(1.6).t_s == at(t0 + 3.0)
-    run.stack_answered(t0 + 3.0, wall_s=1.6)
-    assert run.tick(1.7).t_s == at(t0 + 4.0)
+    assert run.tick(1.5).t_s == at(t0 + 2.5)
+    assert run.tick(1.52).t_s == at(t0 + 2.52)  # less than a physics step a tick adds up
+    assert run.stack_waits == 1 and run.stack_wait_wall_s == pytest.approx(0.52)
+    # It answers for t0 + 2.0: the clock runs at 10x again, from where it is, not
+    # rushing through the 12 s it fell behind.
+    run.stack_answered(t0 + 2.0, wall_s=1.6)
+    assert run.tick(1.6).t_s == at(t0 + 3.32)
+    run.stack_answered(t0 + 3.3, wall_s=1.6)
+    assert run.tick(1.7).t_s == at(t0 + 4.32)
     assert run.stack_waits == 1
     # An older stamp than one already seen does not pull the limit back.
     run.stack_answered(t0, wall_s=1.7)
-    assert run.tick(1.75).t_s == at(t0 + 4.5)
+    assert run.tick(1.75).t_s == at(t0 + 4.82)
 
 
 def test_a_silent_stack_is_not_waited_for() -> None:
@@ -141,7 +143,7 @@ def test_a_silent_stack_is_not_waited_for() -> None:
     run = SimRunner(r, cfg, wall_s=0.0)
     assert run.tick(0.5).t_s == at(t0 + 5.0)  # nothing heard yet: no wait
     run.stack_answered(t0 + 5.0, wall_s=0.5)
-    assert run.tick(1.5).t_s == at(t0 + 7.0)  # waits
+    assert run.tick(1.5).t_s == at(t0 + 7.0)  # 2 s ahead of it, and slowed
     # Silent for more than 3 wall s (the localiser died): the clock runs at its rate.
     assert run.tick(3.6).t_s == at(t0 + 7.0 + 10.0 * (3.6 - 1.5))
     off = SimRunner(robot(), RunnerConfig(real_time_factor=10.0), wall_s=0.0)
@@ -174,3 +176,5 @@ def test_bad_stack_pacing_is_refused() -> None:
         RunnerConfig(max_stack_lag_s=-1.0)
     with pytest.raises(ValueError):
         RunnerConfig(stack_silent_wall_s=0.0)
+    with pytest.raises(ValueError):
+        RunnerConfig(lagging_real_time_factor=0.0)
