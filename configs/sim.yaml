@@ -27,7 +27,7 @@ nodes:
     warp_when_docked_s: 0.0             # e.g. 600: skip ahead 10 min when idle on the dock
     warp_idle_s: 60.0
     laser_drop_period_s: 0.0
-    max_stack_lag_s: 2.0                # the clock waits for a localiser this far behind (0: never)
+    max_stack_lag_s: 2.0                # the clock slows to 1x while the localiser lags this far (0: never)
 
   driver:
     can:

@@ -51,8 +51,8 @@ class RunnerConfig:
         max_advance_s: sim seconds one tick may advance at most.
         max_stack_lag_s: sim seconds the clock may run ahead of the stack's newest answer
             at full rate (0: it does not wait for the stack).
-        lagging_real_time_factor: the clock's rate while the stack lags that far
-            (at most ``real_time_factor``).
+        lagging_real_time_factor: the clock's rate while the stack lags that far (the
+            schedule's where that is slower).
         stack_silent_wall_s: wall seconds without an answer after which the stack is no
             longer waited for.
     """
