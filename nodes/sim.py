@@ -172,7 +172,7 @@ class SimNode(Node):
             if tick.report is not None:
                 self.log.info("sim time %.1f, achieved real-time factor %.1f; slowed for the "
                               "localiser %d times, %.1f s in all", *tick.report,
-                              runner.stack_waits, runner.stack_wait_wall_s)
+                              runner.slowed, runner.slowed_wall_s)
             self._stop.wait(max(0.0, period - (time.monotonic() - tick_start)))
 
     def close(self) -> None:

@@ -117,9 +117,9 @@ class SimRunner:
         self._answer_wall = -float("inf")
         self._answers_from = -float("inf")
         #: Times, and wall seconds for which, the clock slowed for the stack.
-        self.stack_waits = 0
-        self.stack_wait_wall_s = 0.0
-        self._waiting_since: float | None = None
+        self.slowed = 0
+        self.slowed_wall_s = 0.0
+        self._slowed_since: float | None = None
         self._last_wall = wall_s
         #: While the stack lags: the sim time the slowed clock has reached (it moves on
         #: by less than a physics step a tick, which a target of ``t_s + dt`` would lose).
@@ -149,13 +149,13 @@ class SimRunner:
         target = self._sim0 + (wall_s - self._wall0) * cfg.real_time_factor
         limit = self._stack_limit(wall_s)
         if limit is not None and limit < target:
-            self._note_wait(wall_s)
+            self._note_slowed(wall_s)
             dt = max(0.0, wall_s - self._last_wall) * cfg.lagging_real_time_factor
             self._slow_t = max(limit, (r.t_s if self._slow_t is None else self._slow_t) + dt)
             r.advance_to(min(target, self._slow_t), max_steps=self._max_steps)
             self._wall0, self._sim0 = wall_s, r.t_s  # full rate resumes from here
         else:
-            self._waiting_since = self._slow_t = None
+            self._slowed_since = self._slow_t = None
             r.advance_to(target, max_steps=self._max_steps)
         if target - r.t_s > cfg.max_lag_s:
             # Behind schedule: start afresh rather than rush through the backlog.
@@ -178,12 +178,12 @@ class SimRunner:
             self._report_sim, self._report_wall = r.t_s, wall_s
         return Tick(r.t_s, warped, drop, report)
 
-    def _note_wait(self, wall_s: float) -> None:
-        if self._waiting_since is None:
-            self.stack_waits += 1
+    def _note_slowed(self, wall_s: float) -> None:
+        if self._slowed_since is None:
+            self.slowed += 1
         else:
-            self.stack_wait_wall_s += wall_s - self._waiting_since
-        self._waiting_since = wall_s
+            self.slowed_wall_s += wall_s - self._slowed_since
+        self._slowed_since = wall_s
 
     def _maybe_warp(self, wall_s: float) -> float:
         cfg, r = self.cfg, self.robot

@@ -122,14 +122,14 @@ def test_the_clock_slows_to_real_time_for_a_stack_that_lags() -> None:
     assert run.tick(1.0).t_s == at(t0 + 2.0)
     assert run.tick(1.5).t_s == at(t0 + 2.5)
     assert run.tick(1.52).t_s == at(t0 + 2.52)  # less than a physics step a tick adds up
-    assert run.stack_waits == 1 and run.stack_wait_wall_s == pytest.approx(0.52)
+    assert run.slowed == 1 and run.slowed_wall_s == pytest.approx(0.52)
     # It answers for t0 + 2.0: the clock runs at 10x again, from where it is, not
     # rushing through the 12 s it fell behind.
     run.stack_answered(t0 + 2.0, wall_s=1.6)
     assert run.tick(1.6).t_s == at(t0 + 3.32)
     run.stack_answered(t0 + 3.3, wall_s=1.6)
     assert run.tick(1.7).t_s == at(t0 + 4.32)
-    assert run.stack_waits == 1
+    assert run.slowed == 1
     # An older stamp than one already seen does not pull the limit back.
     run.stack_answered(t0, wall_s=1.7)
     assert run.tick(1.75).t_s == at(t0 + 4.82)
