@@ -28,7 +28,7 @@ from drivers import ports
 from drivers.scitos_can import EmergencyStop, EmergencyStopReset, ScitosCodec
 from nodes.runtime import keys, messages
 from nodes.runtime.config import load_stack
-from nodes.runtime.node import open_router, wait_for_nodes, zenoh_config
+from nodes.runtime.node import free_tcp_port, open_router, wait_for_nodes, zenoh_config
 
 pytestmark = pytest.mark.system
 
@@ -37,15 +37,9 @@ REPO = Path(__file__).resolve().parents[2]
 LASER_DROP_PERIOD_S = 3.0
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class Stack:
     def __init__(self, tmp: Path) -> None:
-        self.can_port, self.laser_port, zport = free_port(), free_port(), free_port()
+        self.can_port, self.laser_port, zport = free_tcp_port(), free_tcp_port(), free_tcp_port()
         robot = yaml.safe_load((REPO / "configs" / "robots" / "scitos_g5.yaml").read_text())
         robot["limits"]["max_speed_mps"] = 0.4
         robot_path = tmp / "robot.yaml"
@@ -283,7 +277,7 @@ def test_driver_node_counts_unknown_can_ids_and_wrong_dlc_and_carries_on(
     from nodes.driver import LaserDriverConfig
 
     codec = ScitosCodec()
-    channel = f"drv-{free_port()}"
+    channel = f"drv-{free_tcp_port()}"
     node = _driver_node(endpoint, channel, LaserDriverConfig(enabled=False))
     bus = ports.open_can_bus(ports.CanPortConfig("virtual", channel))
     try:
@@ -326,7 +320,7 @@ def test_driver_node_publishes_serial_urg_and_s300_scans(router: Any, endpoint: 
         laser = LaserDriverConfig(kind="s300", transport="serial", device=dev.device,
                                   baudrate=500000)
         n, a0 = 541, math.radians(-135.0)
-    node = _driver_node(endpoint, f"drv-{free_port()}", laser)
+    node = _driver_node(endpoint, f"drv-{free_tcp_port()}", laser)
     session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
     scans: queue.Queue[Any] = queue.Queue()
     sub = session.declare_subscriber(

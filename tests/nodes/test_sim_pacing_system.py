@@ -7,7 +7,6 @@ machine), and then falls silent (a localiser that died).
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import threading
@@ -22,7 +21,13 @@ import zenoh
 
 from nodes.runtime import keys, messages
 from nodes.runtime.config import load_stack
-from nodes.runtime.node import encoding_for, open_router, wait_for_nodes, zenoh_config
+from nodes.runtime.node import (
+    encoding_for,
+    free_tcp_port,
+    open_router,
+    wait_for_nodes,
+    zenoh_config,
+)
 from tests.helpers import wait_until
 
 pytestmark = pytest.mark.system
@@ -32,12 +37,6 @@ REPO = Path(__file__).resolve().parents[2]
 RTF = 10.0
 MAX_LAG_S = 2.0
 SILENT_WALL_S = 2.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Clock:
@@ -60,7 +59,7 @@ class Clock:
 
 @pytest.fixture
 def sim(tmp_path: Path) -> Iterator[tuple[zenoh.Session, Clock]]:
-    zport = free_port()
+    zport = free_tcp_port()
     cfg = {
         "namespace": NS,
         "robot": str(REPO / "configs" / "robots" / "scitos_g5.yaml"),
@@ -68,7 +67,7 @@ def sim(tmp_path: Path) -> Iterator[tuple[zenoh.Session, Clock]]:
         "zenoh": {"router_listen": [f"tcp/127.0.0.1:{zport}"]},
         "nodes": {"sim": {
             "world_path": str(REPO / "configs" / "office.yaml"),
-            "can_port": free_port(), "laser_port": free_port(),
+            "can_port": free_tcp_port(), "laser_port": free_tcp_port(),
             "real_time_factor": RTF, "max_stack_lag_s": MAX_LAG_S,
             "stack_silent_wall_s": SILENT_WALL_S,
         }},
