@@ -37,7 +37,7 @@ from nodes.localiser import LocaliserNode
 from nodes.mapper import MapperNode, MapperNodeConfig
 from nodes.runtime import keys, messages
 from nodes.runtime.config import StackConfig, ZenohConfig, load_stack
-from nodes.runtime.node import wait_for_nodes, zenoh_config
+from nodes.runtime.node import free_tcp_port, wait_for_nodes, zenoh_config
 from nodes.runtime.timebase import parse_time
 from nodes.runtime.worldfile import load_world
 from tests.helpers import REPO, launched, write_stack
@@ -292,9 +292,7 @@ class EndToEnd:
         mapio.save_map_yaml(
             seed, mapio.MapMeta(resolution_m=RES, origin=self.origin, free_thresh=0.196), seed_yaml)
         self.grid_path = tmp / "office.fremen"
-        from .test_driver_system import free_port
-
-        can_port, laser_port = free_port(), free_port()
+        can_port, laser_port = free_tcp_port(), free_tcp_port()
         doc = {
             "namespace": NS, "robot": str(robot_path), "use_sim_time": True,
             "log_level": "info", "zenoh": {"router_listen": [endpoint]},
