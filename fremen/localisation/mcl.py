@@ -226,6 +226,50 @@ def weighted_mean_cov(poses: FloatArray, weights: FloatArray) -> tuple[FloatArra
     return mean, 0.5 * (cov + cov.T)
 
 
+#: Up to this many occupied bins, :meth:`MonteCarloLocaliser.estimate` finds the clusters
+#: on a dense bins x bins adjacency matrix; beyond it, on a sparse graph.
+_DENSE_CLUSTER_BINS = 128
+#: Bin indices within this of zero pack into one int64 key, ordered as the rows are.
+_KEY_RANGE = 1 << 20
+
+
+def _unique_bins(bins: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]]:
+    """``np.unique(bins, axis=0, return_inverse=True)`` for (N, 3) KLD bin indices, the
+    rows packed into one int64 key where they fit (the key orders as the rows do, and a
+    1-D sort is many times cheaper than a sort of rows)."""
+    lo, hi = int(bins.min(initial=0)), int(bins.max(initial=0))
+    if lo <= -_KEY_RANGE or hi >= _KEY_RANGE:
+        uniq, inverse = np.unique(bins, axis=0, return_inverse=True)
+        return uniq, inverse.reshape(-1)
+    off = _KEY_RANGE
+    keys = ((bins[:, 0] + off) << 42) | ((bins[:, 1] + off) << 21) | bins[:, 2]
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    return bins[first], inverse.reshape(-1)
+
+
+def _dense_components(uniq: npt.NDArray[np.int64], n_yaw: int) -> tuple[int, npt.NDArray[np.intp]]:
+    """Connected components of the occupied bins (U, 3) under the 26-neighbourhood with
+    yaw wrapping, labelled as ``scipy.sparse.csgraph.connected_components`` labels them:
+    in the order of each component's first bin."""
+    u = uniq.shape[0]
+    near_xy = (np.abs(uniq[:, None, 0] - uniq[None, :, 0]) <= 1) & (
+        np.abs(uniq[:, None, 1] - uniq[None, :, 1]) <= 1)
+    dyaw = (uniq[:, None, 2] - uniq[None, :, 2]) % n_yaw
+    adj = near_xy & ((dyaw == 0) | (dyaw == 1 % n_yaw) | (dyaw == (-1) % n_yaw))
+    idx = np.arange(u)
+    lab = idx
+    while True:
+        # Each bin takes the smallest label among its neighbours, then the label of that
+        # label (pointer jumping): a fixed point has every component on its first bin.
+        new = np.where(adj, lab[None, :], u).min(axis=1)
+        new = new[new]
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    roots, labels = np.unique(lab, return_inverse=True)
+    return int(roots.size), labels.reshape(-1)
+
+
 class MonteCarloLocaliser:
     """A particle filter over base_link poses in the map frame.
 
@@ -515,13 +559,14 @@ class MonteCarloLocaliser:
         if n == 0:
             return None
         bins = self._bin_indices(self._particles)
-        uniq, inverse = np.unique(bins, axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
+        uniq, inverse = _unique_bins(bins)
         u = uniq.shape[0]
         n_yaw = max(1, round(2 * math.pi / self.config.kld_bin_yaw_rad))
         if u == 1:
             labels = np.zeros(1, dtype=np.int64)
             n_clusters = 1
+        elif u <= _DENSE_CLUSTER_BINS:
+            n_clusters, labels = _dense_components(uniq, n_yaw)
         else:
             off = 1 << 20
             keys = ((uniq[:, 0] + off) << 42) | ((uniq[:, 1] + off) << 21) | uniq[:, 2]
