@@ -650,7 +650,9 @@ class Navigator:
 
     def _unsafe(self, pose: Pose2D, v_mps: float) -> bool:
         """Backing up is blind: stop before the cell a step behind is lethal on the map
-        (with the scans marked so far)."""
+        (with the scans marked so far). A robot already inside the lethal zone (pushed
+        there, or overshooting a doorway) may back up through it, as long as its body
+        (``robot_radius_m``, no margin) would touch no obstacle cell a step behind."""
         if v_mps >= 0.0:
             return False
         cm = self._marked if self._marked is not None else self._costmap
@@ -658,7 +660,11 @@ class Navigator:
         step = max(self.config.backup_lookahead_m, cm.resolution_m)
         bx = pose[0] - step * math.cos(pose[2])
         by = pose[1] - step * math.sin(pose[2])
-        return not bool(cm.is_free(bx, by))
+        if bool(cm.is_free(bx, by)):
+            return False
+        if bool(cm.is_free(pose[0], pose[1])):
+            return True
+        return _touches(cm, bx, by, self.config.robot_radius_m)
 
     def _recover(self, pose: Pose2D, inp: NavInput) -> tuple[float, float, Plan | None]:
         b = self._behaviour
@@ -673,3 +679,21 @@ class Navigator:
         self._mark(pose, inp.scan, inp.now_s)
         self.state = NavState.PLANNING
         return self._plan_now(pose, inp)
+
+
+def _touches(cm: Costmap, x: float, y: float, radius_m: float) -> bool:
+    """Whether a disc of ``radius_m`` at map-frame ``(x, y)`` covers an obstacle cell's
+    centre or leaves the map."""
+    res = cm.resolution_m
+    gc, gr = cm.world_to_grid_f(x, y)
+    h, w = cm.shape
+    if min(float(gc), float(gr), w - float(gc), h - float(gr)) * res < radius_m:
+        return True
+    n = int(math.ceil(radius_m / res)) + 1
+    r0, c0 = int(gr), int(gc)
+    rr, cc = np.mgrid[max(r0 - n, 0):min(r0 + n + 1, h), max(c0 - n, 0):min(c0 + n + 1, w)]
+    hit = cm.obstacle[rr, cc]
+    if not hit.any():
+        return False
+    cx, cy = cm.cell_to_world(rr[hit], cc[hit])
+    return bool((np.hypot(cx - x, cy - y) <= radius_m).any())

@@ -403,3 +403,36 @@ def test_a_hold_extends_a_straight_moves_time_limit() -> None:
     nav.resume_after_hold((2.0, 2.0, 0.0), 60.0, 59.0)  # held from 1 s to 60 s
     step = nav.step(NavInput(60.1, (2.05, 2.0, 0.0)))
     assert step.state is NavState.FOLLOWING and step.failure == "", step
+
+
+
+def test_a_robot_pushed_into_the_margin_backs_out_of_it() -> None:
+    """Following along the north passage, the robot is shoved to 0.35 m from the wall
+    (inside the 0.45 m lethal zone, its body touching, facing the wall) and bumps it. A
+    planner with no escape from the lethal zone fails ``start_occupied`` from there, on
+    every replan. Backing up is blind, so it stops before the lethal zone; but a robot
+    already in it backs up through it while its body clears every obstacle: it backs out,
+    and the plan from there reaches the goal. Backing up to within its radius of an
+    obstacle behind it, it stops first."""
+    cm = _costmap()
+    goal = (4.0, 5.25, 0.0)
+    nav = _nav(OmplPlannerConfig(time_budget_s=0.5, refine_time_s=0.1, start_escape_m=0.0))
+    nav.set_costmap(cm)
+    nav.set_goal("g", goal, 0.0)
+    assert nav.step(NavInput(0.0, (1.0, 5.25, 0.0))).state is NavState.FOLLOWING
+    pushed = (1.5, 5.6, math.pi / 2)
+    assert not cm.is_free(pushed[0], pushed[1])
+    nav.resume_after_hold(pushed, 0.1, 0.0, contact=True)
+    log = _drive(nav, cm, pushed, steps=900, t0=0.2)
+    final = log[-1][3]
+    assert final.state is NavState.SUCCEEDED, final.message
+    assert nav.recovery.counts.get(RecoveryAction.BACK_UP, 0) >= 1
+    out_at = next(i for i, (x, y, _, _) in enumerate(log) if cm.is_free(x, y))
+    assert all(o.state is NavState.RECOVERING for *_, o in log[:out_at])
+    # Never nearer the wall (its cells' centres at y = 5.95 m) than where it was pushed.
+    assert max(y for _, y, _, _ in log) <= pushed[1] + 1e-9
+    # Facing away from the wall, the same push puts the wall behind it: backing up
+    # would touch it, so the robot does not.
+    toward = (1.5, 5.6, -math.pi / 2)
+    assert nav._unsafe(toward, -0.1)
+    assert not nav._unsafe(pushed, -0.1) and not nav._unsafe(toward, 0.1)
