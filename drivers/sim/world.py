@@ -13,8 +13,9 @@ Built from typed values by :func:`make_world`; reading a world file
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,6 +64,8 @@ XY = tuple[float, float]
 # Outline vertices of a person: an octagon is round enough for a laser at 0.25 rad/beam
 # spacing at several metres, and cheap to cast against.
 _PERSON_SIDES = 8
+
+_T = TypeVar("_T")
 
 
 # --------------------------------------------------------------------------- objects
@@ -276,6 +279,7 @@ class World:
     _person_speed: NDArray[np.float64] = field(init=False, repr=False)
     _person_n_paths: NDArray[np.int64] = field(init=False, repr=False)
     _person_lengths: NDArray[np.float64] = field(init=False, repr=False)
+    _memo: dict[str, tuple[object, object]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         # Stack per-object parameters once, so every query is a handful of array ops
@@ -330,6 +334,17 @@ class World:
         for i, p in enumerate(people):
             lengths[i, : n_paths[i]] = p.schedule.path_lengths_m
         put(self, "_person_lengths", lengths)
+        # The last answer of each schedule query, by its (seed, slots) key: a simulator
+        # asks every 100 ms and the slots change every few minutes.
+        put(self, "_memo", {})
+
+    def _memoised(self, name: str, key: object, make: Callable[[], _T]) -> _T:
+        hit = self._memo.get(name)
+        if hit is not None and hit[0] == key:
+            return hit[1]  # type: ignore[return-value]
+        value = make()
+        self._memo[name] = (key, value)
+        return value
 
     # ---- schedules, vectorised over objects (and over times)
 
@@ -368,23 +383,44 @@ class World:
         out: list[XY | None] = [None] * n
         if n == 0:
             return out
+        seed_ = self._seed(seed)
         slot = np.floor(t_s / self._person_slot_s).astype(np.int64)
+        path, start, dur, happens, reverse = self._memoised(
+            "walks", (seed_, slot.tobytes()), lambda: self._walks(seed_, slot))
+        live = happens & (start <= t_s) & (t_s < start + dur)
+        for i in np.flatnonzero(live):
+            pts, cum = self._walk_path(int(i), int(path[i]), bool(reverse[i]))
+            s = (t_s - float(start[i])) * self.people[i].schedule.speed_mps
+            out[i] = float(np.interp(s, cum, pts[:, 0])), float(np.interp(s, cum, pts[:, 1]))
+        return out
+
+    def _walks(self, seed: int, slot: NDArray[np.int64]) -> tuple[
+            NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+            NDArray[np.bool_]]:
+        """Every person's walk in the slots ``slot`` (P,): path index, start (Unix s),
+        duration (s), whether it happens, whether it runs backwards."""
+        n = len(self.people)
         p = self._person_tables[
             np.arange(n), week_bin(slot * self._person_slot_s, self.utc_offset_s)
         ]
-        u = slot_uniform(self._seed(seed), self._person_ids[:, None], slot[:, None], np.arange(4))
+        u = slot_uniform(seed, self._person_ids[:, None], slot[:, None], np.arange(4))
         happens = u[:, 0] < p
         path = np.minimum(np.floor(u[:, 1] * self._person_n_paths), self._person_n_paths - 1)
         path = path.astype(np.int64)
         dur = self._person_lengths[np.arange(n), path] / self._person_speed
         start = slot * self._person_slot_s + u[:, 2] * (self._person_slot_s - dur)
-        live = happens & (start <= t_s) & (t_s < start + dur)
-        for i in np.flatnonzero(live):
-            person = self.people[i]
-            out[i] = person.position_on(
-                Walk(int(path[i]), float(start[i]), float(dur[i]), bool(u[i, 3] < 0.5)), t_s
-            )
-        return out
+        return path, start, dur, happens, u[:, 3] < 0.5
+
+    def _walk_path(self, i: int, path_index: int, reverse: bool) -> tuple[
+            NDArray[np.float64], NDArray[np.float64]]:
+        """Person ``i``'s path (K, 2) in walking order, m, and the distance along it at
+        each vertex (K,), m (:meth:`Person.position_on`)."""
+        def make() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+            pts = np.asarray(self.people[i].paths_m[path_index], dtype=np.float64)
+            if reverse:
+                pts = pts[::-1]
+            return pts, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        return self._memoised(f"path{i}", (path_index, reverse), make)
 
     def state_at(self, t_s: float, seed: int | None = None) -> WorldState:
         """Every dynamic object's state at Unix time ``t_s``, by name."""
@@ -405,7 +441,31 @@ class World:
     # ---- geometry
 
     def segments_at(self, t_s: float, seed: int | None = None) -> NDArray[np.float64]:
-        """All obstacle segments present at Unix time ``t_s``: (N, 4) ``x0, y0, x1, y1``, m."""
+        """All obstacle segments present at Unix time ``t_s``: (N, 4) ``x0, y0, x1, y1``, m
+        (a new array, the caller's to change)."""
+        seed_ = self._seed(seed)
+        door_slot = np.floor(t_s / self._door_slot_s).astype(np.int64)
+        chair_slot = np.floor(t_s / self._chair_slot_s).astype(np.int64)
+        fixed = self._memoised("fixed", (seed_, door_slot.tobytes(), chair_slot.tobytes()),
+                               lambda: self._fixed_segments(t_s, seed_))
+        walkers = [
+            (xy, p.radius_m)
+            for p, xy in zip(self.people, self.people_positions(t_s, seed_), strict=True)
+            if xy is not None
+        ]
+        if not walkers:
+            return fixed.copy()
+        centre = np.array([xy for xy, _ in walkers])
+        radius = np.array([r for _, r in walkers])
+        a = np.linspace(0.0, 2.0 * np.pi, _PERSON_SIDES + 1)
+        vx = centre[:, 0, None] + radius[:, None] * np.cos(a)
+        vy = centre[:, 1, None] + radius[:, None] * np.sin(a)
+        poly = np.stack([vx[:, :-1], vy[:, :-1], vx[:, 1:], vy[:, 1:]], axis=-1)
+        return np.concatenate([fixed, poly.reshape(-1, 4)], axis=0)
+
+    def _fixed_segments(self, t_s: float, seed: int) -> NDArray[np.float64]:
+        """The walls, door leaves and chairs at ``t_s`` (the doors' and chairs' slots), (N, 4),
+        read-only: it is memoised."""
         parts = [self.static_segments]
         if self.doors:
             is_open = self.door_states(t_s, seed).reshape(-1)
@@ -414,20 +474,9 @@ class World:
         if self.chairs:
             k = self.chair_choices(t_s, seed).reshape(-1)
             parts.append(self._chair_segments[np.arange(len(self.chairs)), k].reshape(-1, 4))
-        walkers = [
-            (xy, p.radius_m)
-            for p, xy in zip(self.people, self.people_positions(t_s, seed), strict=True)
-            if xy is not None
-        ]
-        if walkers:
-            centre = np.array([xy for xy, _ in walkers])
-            radius = np.array([r for _, r in walkers])
-            a = np.linspace(0.0, 2.0 * np.pi, _PERSON_SIDES + 1)
-            vx = centre[:, 0, None] + radius[:, None] * np.cos(a)
-            vy = centre[:, 1, None] + radius[:, None] * np.sin(a)
-            poly = np.stack([vx[:, :-1], vy[:, :-1], vx[:, 1:], vy[:, 1:]], axis=-1)
-            parts.append(poly.reshape(-1, 4))
-        return np.concatenate(parts, axis=0)
+        out = np.concatenate(parts, axis=0)
+        out.setflags(write=False)
+        return out
 
     def grid_geometry(
         self, resolution_m: float, margin_m: float = 1.0
