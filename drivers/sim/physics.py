@@ -167,14 +167,26 @@ def footprint_clearance_m(segments: ArrayLike, xy: tuple[float, float]) -> float
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
     if seg.shape[0] == 0:
         return float("inf")
-    ax = xy[0] - seg[:, 0]
-    ay = xy[1] - seg[:, 1]
-    ex = seg[:, 2] - seg[:, 0]
-    ey = seg[:, 3] - seg[:, 1]
+    x0 = seg[:, 0]
+    y0 = seg[:, 1]
+    ax = xy[0] - x0
+    ay = xy[1] - y0
+    ex = seg[:, 2] - x0
+    ey = seg[:, 3] - y0
     len2 = ex * ex + ey * ey
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.clip(np.where(len2 > 0.0, (ax * ex + ay * ey) / len2, 0.0), 0.0, 1.0)
-    return float(np.min(np.hypot(ax - u * ex, ay - u * ey)))
+    long = len2 > 0.0
+    # A point segment's parameter is 0; dividing by 1 there keeps the division quiet.
+    u = np.where(long, (ax * ex + ay * ey) / np.where(long, len2, 1.0), 0.0)
+    # The sign of a zero u cannot change the distance below, only ax - u * ex's zero.
+    u = np.minimum(np.maximum(u, 0.0), 1.0)
+    return float(np.hypot(ax - u * ex, ay - u * ey).min())
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` of a scalar, for bounds lo and hi that are not NaN (same result, the
+    sign of a zero included, without numpy's per-call overhead)."""
+    r = lo if x < lo else x
+    return hi if r > hi else r
 
 
 def _wrap(a: float) -> float:
@@ -205,7 +217,7 @@ def _approach(value: float, target: float, up: float, down: float) -> float:
     delta = target - value
     speeding_up = value * delta > 0.0 or (value == 0.0)
     limit = up if speeding_up else down
-    return value + float(np.clip(delta, -limit, limit))
+    return value + float(_clip(delta, -limit, limit))
 
 
 def _battery(
@@ -214,7 +226,7 @@ def _battery(
     power = -(cfg.idle_power_w + cfg.drive_power_w * speed_frac)
     if docked and soc < 1.0:
         power += cfg.charge_power_w
-    new_soc = float(np.clip(soc + power * dt_s / (3600.0 * cfg.capacity_wh), 0.0, 1.0))
+    new_soc = float(_clip(soc + power * dt_s / (3600.0 * cfg.capacity_wh), 0.0, 1.0))
     return new_soc, power
 
 
@@ -243,8 +255,8 @@ def step(
     if stopped or not state.motors_enabled or state.battery_soc <= 0.0:
         target_v, target_w = 0.0, 0.0
     else:
-        target_v = float(np.clip(cmd[0], -d.max_reverse_speed_mps, d.max_speed_mps))
-        target_w = float(np.clip(cmd[1], -d.max_yaw_rate_radps, d.max_yaw_rate_radps))
+        target_v = float(_clip(cmd[0], -d.max_reverse_speed_mps, d.max_speed_mps))
+        target_w = float(_clip(cmd[1], -d.max_yaw_rate_radps, d.max_yaw_rate_radps))
     v1 = _approach(v0, target_v, d.max_accel_mps2 * dt, d.max_decel_mps2 * dt)
     w1 = _approach(w0, target_w, d.max_yaw_accel_radps2 * dt, d.max_yaw_accel_radps2 * dt)
 
@@ -283,10 +295,9 @@ def step(
         _wrap(o.yaw_rad + oturn),
     )
 
-    docked = at_dock(new_pose, dock, cfg.battery) and v1 == 0.0
+    docked = v1 == 0.0 and at_dock(new_pose, dock, cfg.battery)
     soc, power = _battery(state.battery_soc, abs(v1) / d.max_speed_mps, docked, dt, cfg.battery)
-    return replace(
-        state,
+    return BaseState(
         t_s=state.t_s + dt,
         pose=new_pose,
         odom=new_odom,
@@ -295,6 +306,8 @@ def step(
         odom_v_mps=float(odist / dt),
         odom_w_radps=float(oturn / dt),
         bumper=bumper,
+        estop=state.estop,
+        motors_enabled=state.motors_enabled,
         battery_soc=soc,
         battery_power_w=power,
         charging=docked,
