@@ -111,7 +111,6 @@ class StackObserver:
         self.patrols: list[PatrolWindow] = []
         self.reports: list[Any] = []
         self.events: list[Any] = []
-        self.nav_failures: list[Any] = []
         #: Every goal sent: (goal id, stamp s, x m, y m, frame), in order.
         self.goals: list[tuple[str, float, float, float, str]] = []
         #: Each goal's first terminal status: goal id -> (state, failure, recoveries, s).
@@ -213,9 +212,6 @@ class StackObserver:
 
     def _nav(self, msg: Any) -> None:
         state = int(msg.state)
-        if state == 5 and (not self.nav_failures
-                           or self.nav_failures[-1].goal_id != msg.goal_id):
-            self.nav_failures.append(msg)
         if state in (4, 5, 6) and str(msg.goal_id) not in self.goal_ends:
             self.goal_ends[str(msg.goal_id)] = (state, str(msg.failure), int(msg.recoveries),
                                                 messages.stamp_to_s(msg.header.stamp))
