@@ -45,6 +45,25 @@ def _segments_array(segments: ArrayLike) -> NDArray[np.float64]:
     return seg
 
 
+#: The last beam fan sorted by :func:`_beam_order`: (its bytes, order, sorted angles).
+_sorted_fan: tuple[bytes, NDArray[np.intp], NDArray[np.float64]] | None = None
+
+
+def _beam_order(ang: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """The beams in increasing angle wrapped to [0, 2 pi), and those angles, for (B,) beam
+    angles in radians. A laser's fan is the same every scan: the last one is kept."""
+    global _sorted_fan
+    key = ang.tobytes()
+    last = _sorted_fan
+    if last is not None and last[0] == key:
+        return last[1], last[2]
+    beam_wrapped = ang % _TWO_PI
+    order = np.argsort(beam_wrapped, kind="stable")
+    sorted_ang = beam_wrapped[order]
+    _sorted_fan = (key, order, sorted_ang)
+    return order, sorted_ang
+
+
 def cast(
     segments: ArrayLike,
     pose: tuple[float, float, float],
@@ -99,9 +118,7 @@ def cast(
     lo = np.where(through, 0.0, lo)
     width = np.where(through, _TWO_PI, width)
 
-    beam_wrapped = ang % _TWO_PI
-    order = np.argsort(beam_wrapped, kind="stable")
-    sorted_ang = beam_wrapped[order]
+    order, sorted_ang = _beam_order(ang)
 
     # Each interval [lo, lo + width] may run past 2 pi: split it into [lo, 2 pi) and
     # [0, lo + width - 2 pi]. Both parts are searched at once.
@@ -125,9 +142,10 @@ def cast(
     beam = order[starts[part] + offset]
     s = seg_of_part[part]
 
-    theta = ang[beam] + yaw
-    dx = np.cos(theta)
-    dy = np.sin(theta)
+    # One cosine and sine per beam rather than per (beam, segment) pair.
+    theta = ang + yaw
+    dx = np.cos(theta)[beam]
+    dy = np.sin(theta)[beam]
     sax, say, sex, sey = ax[s], ay[s], ex[s], ey[s]
     denom = dx * sey - dy * sex
     with np.errstate(divide="ignore", invalid="ignore"):
