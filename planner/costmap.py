@@ -183,8 +183,9 @@ class Costmap:
         h, w = self.shape
         with np.errstate(invalid="ignore"):
             inside = (gc >= 0) & (gc < w) & (gr >= 0) & (gr < h)
-        col = np.where(inside, np.floor(np.nan_to_num(gc)), 0).astype(np.intp)
-        row = np.where(inside, np.floor(np.nan_to_num(gr)), 0).astype(np.intp)
+        # Points inside are finite; the others' floor (NaN or inf too) is replaced by 0.
+        col = np.where(inside, np.floor(gc), 0).astype(np.intp)
+        row = np.where(inside, np.floor(gr), 0).astype(np.intp)
         return row, col, inside
 
     def cell_to_world(
