@@ -223,6 +223,23 @@ class ProgressMonitor:
         return self._still_s > self.time_allowance_s
 
 
+def _linspace(start: float, stop: float, num: int) -> FloatArray:
+    """``np.linspace(start, stop, num)`` for num >= 2, element for element, without its
+    per-call overhead (the controller calls it twice a step)."""
+    div = num - 1
+    delta = stop - start
+    step = delta / div
+    y = np.arange(num, dtype=np.float64)
+    if step == 0:
+        y /= div
+        y *= delta
+    else:
+        y *= step
+    y += start
+    y[-1] = stop
+    return y
+
+
 class DwaController:
     """Dynamic-window controller (see the module docstring). Stateless between steps
     apart from precomputed tables and its goal checker's latch on the last goal reached
@@ -284,6 +301,7 @@ class DwaController:
     # -- rollouts ---------------------------------------------------------------------
 
     def _window(self, v0: float, w0: float) -> tuple[FloatArray, FloatArray]:
+        """The dynamic window's axes: forward speeds (V,) m/s and yaw rates (W,) rad/s."""
         cfg, lim = self.config, self.robot
         dt = cfg.control_period_s
         v_lo = max(cfg.min_speed_mps, v0 - lim.max_decel_mps2 * dt)
@@ -294,23 +312,38 @@ class DwaController:
         w_hi = min(lim.max_yaw_rate_radps, w0 + self._yaw_accel * dt)
         if w_lo > w_hi:
             w_lo = w_hi = float(np.clip(w0, -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps))
-        vs = np.linspace(v_lo, v_hi, cfg.v_samples)
-        ws = np.unique(np.concatenate([np.linspace(w_lo, w_hi, cfg.w_samples), [0.0]]))
-        ws = ws[(ws >= w_lo) & (ws <= w_hi)]
-        vv, ww = np.meshgrid(vs, ws, indexing="ij")
-        return vv.ravel(), ww.ravel()
+        vs = _linspace(v_lo, v_hi, cfg.v_samples)
+        ws = np.concatenate([_linspace(w_lo, w_hi, cfg.w_samples), [0.0]])
+        # Sorted and without repeats, as np.unique gives them: no NaN and no -0.0 can be
+        # among them (finite bounds, each a sum with a non-zero step or a limit).
+        ws.sort()
+        keep = np.empty(ws.size, dtype=bool)
+        keep[0] = True
+        np.not_equal(ws[1:], ws[:-1], out=keep[1:])
+        ws = ws[keep]
+        return vs, ws[(ws >= w_lo) & (ws <= w_hi)]
 
-    def _rollout(self, v: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Poses (S, T) in base_link of constant-(v, w) arcs from the origin."""
+    def _rollout(
+        self, vs: FloatArray, ws: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The samples of the window ``vs`` x ``ws``, speed-major: v and w (S,) with
+        S = V·W, the poses x, y (S, T) in base_link of their constant-(v, w) arcs from the
+        origin, and the arcs' final headings (S,)."""
+        n_v, n_w = vs.size, ws.size
+        n_t = self._t.size
+        v = np.repeat(vs, n_w)
+        w = np.broadcast_to(ws, (n_v, n_w)).ravel()
         t = self._t[None, :]
-        th = w[:, None] * t
+        # Every speed shares the yaw rates' headings: their trigonometry is W x T, not S x T.
+        th_w = ws[:, None] * t
         small = np.abs(w) < 1e-6
         w_safe = np.where(small, 1.0, w)[:, None]
-        x_arc = v[:, None] / w_safe * np.sin(th)
-        y_arc = v[:, None] / w_safe * (1.0 - np.cos(th))
+        v_over_w = (v[:, None] / w_safe).reshape(n_v, n_w, 1)
+        x_arc = (v_over_w * np.sin(th_w)).reshape(-1, n_t)
+        y_arc = (v_over_w * (1.0 - np.cos(th_w))).reshape(-1, n_t)
         x = np.where(small[:, None], v[:, None] * t, x_arc)
         y = np.where(small[:, None], 0.0, y_arc)
-        return x, y, th
+        return v, w, x, y, np.broadcast_to(th_w[:, -1], (n_v, n_w)).ravel()
 
     # -- the step ---------------------------------------------------------------------
 
@@ -374,16 +407,18 @@ class DwaController:
         window = slice(i_near, i_carrot + 1)
         wx, wy = px[window], py[window]
 
-        v, w = self._window(v0, w0)
-        x, y, th = self._rollout(v, w)
+        v, w, x, y, eth = self._rollout(*self._window(v0, w0))
 
         res = cfg.local_grid_resolution_m
         gc = np.floor((x + self._half_m) / res).astype(np.intp)
         gr = np.floor((y + self._half_m) / res).astype(np.intp)
         on_grid = (gc >= 0) & (gc < self._n) & (gr >= 0) & (gr < self._n)
+        top = self._n - 1
         clear = np.where(
-            on_grid, dist_grid[np.clip(gr, 0, self._n - 1), np.clip(gc, 0, self._n - 1)], np.inf
+            on_grid, dist_grid[np.minimum(np.maximum(gr, 0), top), np.minimum(np.maximum(gc, 0), top)],
+            np.inf,
         )
+        clear_min = clear.min(axis=1)
         limit = lim.radius_m + cfg.safety_margin_m
         hit = clear < limit  # (S, T)
         first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(self._t))
@@ -395,14 +430,14 @@ class DwaController:
         react = cfg.control_period_s + cfg.reaction_s
         admissible = ~collides | ((stop_dist + np.abs(v) * react) < free_dist)
         admissible &= (np.abs(v) <= cfg.slow_speed_mps + 1e-9) | (
-            clear.min(axis=1) >= cfg.slow_clearance_m)
+            clear_min >= cfg.slow_clearance_m)
         # Inside the safety margin every rollout "collides" at its first step, and a
         # controller that admits nothing freezes in a doorway until a recovery shoves it.
         # Turning on the spot cannot bring a circular footprint closer to anything, and
         # a rollout that never gets closer and ends a cell farther away only moves away.
         here = float(dist_grid[self._n // 2, self._n // 2])
         if here < limit:
-            away = (clear.min(axis=1) >= here) & (clear[:, -1] > here + res)
+            away = (clear_min >= here) & (clear[:, -1] > here + res)
             # Creeping along an edge, not towards it: a cell of slack for the grid. Once
             # nearer than the creep clearance (a shut door met late, at a real-time
             # factor's reaction distance) it may still creep, getting no closer and
@@ -410,7 +445,7 @@ class DwaController:
             # robot that faces along the edge to leave turns there for ever.
             floor = lim.radius_m + cfg.creep_clearance_m
             floor = max(floor, here - res) if here >= floor else max(lim.radius_m, here - 1e-6)
-            creep = (np.abs(v) <= cfg.creep_speed_mps) & (clear.min(axis=1) >= floor)
+            creep = (np.abs(v) <= cfg.creep_speed_mps) & (clear_min >= floor)
             admissible |= (v == 0.0) | away | creep
         escape = self._escape(v, x, y, points, limit) if nearest < limit else None
         if escape is not None:
@@ -422,12 +457,12 @@ class DwaController:
         if not admissible.any():
             return self._turn_or_brake(pose, path, v0, w0, nearest, dropped, 0)
 
-        ex, ey, eth = x[:, -1], y[:, -1], th[:, -1]
+        ex, ey = x[:, -1], y[:, -1]
         d_path = np.min(np.hypot(ex[:, None] - wx[None, :], ey[:, None] - wy[None, :]), axis=1)
         d_carrot = np.hypot(cx - ex, cy - ey)
         carrot_heading = np.arctan2(cy - ey, cx - ex)
         heading_err = np.abs(np.angle(np.exp(1j * (carrot_heading - eth))))
-        min_clear = np.minimum(clear.min(axis=1), 2.0)
+        min_clear = np.minimum(clear_min, 2.0)
         score = (
             cfg.path_weight * d_path
             + cfg.progress_weight * d_carrot
