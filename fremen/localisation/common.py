@@ -12,6 +12,7 @@ pose of cell (0, 0)'s outer corner in the map frame; cell values are −1 (unkno
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -21,6 +22,16 @@ import numpy.typing as npt
 
 Pose2 = tuple[float, float, float]
 FloatArray = npt.NDArray[np.float64]
+
+
+@functools.lru_cache(maxsize=256)
+def evenly_thinned(n: int, m: int) -> npt.NDArray[np.intp]:
+    """Indices (read-only) of m of n items spread evenly from the first to the last, fewer
+    where rounding makes two equal. A laser's usable beam counts repeat from scan to
+    scan, so the answers are kept."""
+    out = np.unique(np.round(np.linspace(0, n - 1, m)).astype(np.intp))
+    out.setflags(write=False)
+    return out
 
 
 def wrap_angle(a: npt.ArrayLike) -> FloatArray:

@@ -28,7 +28,7 @@ from typing import Literal, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from fremen.localisation.common import FloatArray, LaserScan
+from fremen.localisation.common import FloatArray, LaserScan, evenly_thinned
 from fremen.localisation.likelihood import LikelihoodField, endpoint_d2, raycast
 
 __all__ = [
@@ -158,7 +158,7 @@ def select_beams(scan: LaserScan, max_beams: int, keep_no_return: bool) -> tuple
         mask = mask | scan.no_return_mask()
     idx = np.flatnonzero(mask)
     if idx.size > max_beams:
-        idx = idx[np.unique(np.round(np.linspace(0, idx.size - 1, max_beams)).astype(np.intp))]
+        idx = idx[evenly_thinned(idx.size, max_beams)]
     ranges = np.minimum(scan.ranges_m[idx], scan.range_max_m)
     return ranges, scan.angles_rad()[idx]
 

@@ -22,6 +22,7 @@ travelled; that metric is insensitive to it.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Callable
@@ -36,6 +37,7 @@ from fremen.localisation.common import (
     LaserScan,
     MapGeometry,
     compose,
+    evenly_thinned,
     relative,
     wrap_angle,
 )
@@ -123,13 +125,26 @@ class MatchResult:
     reason: str = ""
 
 
+@functools.lru_cache(maxsize=64)
+def _offset_grid(n: int, divisor: float) -> FloatArray:
+    """(D, 2) offsets (k_x, k_y) / divisor for k in -n..n on both axes, x-major, read-only."""
+    lin = np.arange(-n, n + 1, dtype=np.float64) / divisor
+    out = np.stack(np.meshgrid(lin, lin, indexing="ij"), axis=-1).reshape(-1, 2)
+    out.setflags(write=False)
+    return out
+
+
+def _within(lo: float, hi: float, a_min: float, a_max: float) -> bool:
+    return lo <= a_min and a_max <= hi
+
+
 def scan_points(scan: LaserScan, max_points: int) -> FloatArray:
     """(P, 2) endpoints of the returning beams in base_link, metres, evenly thinned."""
     if scan.size == 0 or not scan.usable():
         return np.zeros((0, 2))
     idx = np.flatnonzero(scan.hit_mask())
     if idx.size > max_points:
-        idx = idx[np.unique(np.round(np.linspace(0, idx.size - 1, max_points)).astype(np.intp))]
+        idx = idx[evenly_thinned(idx.size, max_points)]
     r = scan.ranges_m[idx]
     a = scan.angles_rad()[idx] + scan.laser_pose[2]
     pts = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
@@ -138,17 +153,63 @@ def scan_points(scan: LaserScan, max_points: int) -> FloatArray:
 
 def _bilinear(fieldv: npt.NDArray[np.float32], x: FloatArray, y: FloatArray) -> FloatArray:
     h, w = fieldv.shape
-    xc = np.clip(x - 0.5, 0.0, w - 1.000001)
-    yc = np.clip(y - 0.5, 0.0, h - 1.000001)
+    xs = x - 0.5
+    ys = y - 0.5
+    # The clip is a no-op when every point is inside (a crop holds its scan); x - 0.5 is
+    # monotone in x, so the extremes of xs bound it.
+    x_hi = w - 1.000001
+    y_hi = h - 1.000001
+    xc = xs if _within(0.0, x_hi, float(xs.min()), float(xs.max())) else np.clip(xs, 0.0, x_hi)
+    yc = ys if _within(0.0, y_hi, float(ys.min()), float(ys.max())) else np.clip(ys, 0.0, y_hi)
     x0 = xc.astype(np.intp)
     y0 = yc.astype(np.intp)
     fx = xc - x0
     fy = yc - y0
-    x1 = np.minimum(x0 + 1, w - 1)
-    y1 = np.minimum(y0 + 1, h - 1)
-    top = fieldv[y0, x0] * (1 - fx) + fieldv[y0, x1] * fx
-    bot = fieldv[y1, x0] * (1 - fx) + fieldv[y1, x1] * fx
+    # xc < w - 1 and yc < h - 1, so the next column and row are always on the grid.
+    flat = fieldv.reshape(-1)
+    i00 = y0 * w
+    i00 += x0
+    i10 = i00 + w
+    gx = 1 - fx
+    top = flat[i00] * gx + flat[i00 + 1] * fx
+    bot = flat[i10] * gx + flat[i10 + 1] * fx
     return np.asarray(top * (1 - fy) + bot * fy, dtype=np.float64)
+
+
+#: A coordinate's fraction of a cell below this cannot round up to the next cell when
+#: an integer offset is added (half a float64 ulp of a coordinate below 2^20 is 2^-33).
+_FRACTION_BELOW_ONE = 1.0 - 2.0**-30
+
+
+def _cell_indices(shape: tuple[int, int], px: FloatArray, py: FloatArray,
+                  dxy: FloatArray) -> npt.NDArray[np.intp]:
+    """Flat cell indices (T, D, P) of the points (px, py) (T, P) shifted by dxy (D, 2),
+    grid cells, each coordinate truncated after clipping it to the grid."""
+    h, w = shape
+    dx, dy = dxy[:, 0], dxy[:, 1]
+    # px + dx is monotone in both, so its extremes are those of px and dx: the clip is a
+    # no-op when they lie inside, as they do when the crop holds the scan.
+    inside = _within(0.0, w - 1, float(px.min()) + float(dx.min()),
+                     float(px.max()) + float(dx.max())) and \
+        _within(0.0, h - 1, float(py.min()) + float(dy.min()),
+                float(py.max()) + float(dy.max()))
+    if inside and bool(np.all(dxy == np.floor(dxy))):
+        # For p >= 0 and an integer d, p + d rounds to floor(p) + d + 1 only when p's
+        # fraction is within half an ulp of 1; below that, the cell of p + d is
+        # floor(p)'s moved by d, and the (T, D, P) sums need not be formed.
+        cx, cy = np.floor(px), np.floor(py)
+        if float((px - cx).max()) < _FRACTION_BELOW_ONE and \
+                float((py - cy).max()) < _FRACTION_BELOW_ONE:
+            cell = cy.astype(np.intp) * w + cx.astype(np.intp)
+            shift = dy.astype(np.intp) * w + dx.astype(np.intp)
+            return cell[:, None, :] + shift[None, :, None]
+    x = px[:, None, :] + dx[None, :, None]
+    y = py[:, None, :] + dy[None, :, None]
+    xi = (x if inside else np.clip(x, 0, w - 1)).astype(np.intp)
+    yi = (y if inside else np.clip(y, 0, h - 1)).astype(np.intp)
+    yi *= w
+    yi += xi
+    return yi
 
 
 def _score(
@@ -164,15 +225,12 @@ def _score(
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     px = c * pts_cells[None, :, 0] - s * pts_cells[None, :, 1] + base[0]
     py = s * pts_cells[None, :, 0] + c * pts_cells[None, :, 1] + base[1]
-    x = px[:, None, :] + dxy[None, :, 0, None]
-    y = py[:, None, :] + dxy[None, :, 1, None]
     if bilinear:
+        x = px[:, None, :] + dxy[None, :, 0, None]
+        y = py[:, None, :] + dxy[None, :, 1, None]
         v = _bilinear(fieldv, x, y)
     else:
-        h, w = fieldv.shape
-        xi = np.clip(x, 0, w - 1).astype(np.intp)
-        yi = np.clip(y, 0, h - 1).astype(np.intp)
-        v = fieldv[yi, xi].astype(np.float64)
+        v = fieldv.reshape(-1)[_cell_indices(fieldv.shape, px, py, dxy)].astype(np.float64)
     return np.asarray(v.mean(axis=2), dtype=np.float64)
 
 
@@ -301,7 +359,7 @@ def _match(
     local = base - np.array([c0, r0, 0.0])
     n_xy = math.ceil(cfg.search_xy_m / res)
     lin = np.arange(-n_xy, n_xy + 1, dtype=np.float64)
-    dxy = np.stack(np.meshgrid(lin, lin, indexing="ij"), axis=-1).reshape(-1, 2)
+    dxy = _offset_grid(n_xy, 1.0)
     n_yaw = math.ceil(cfg.search_yaw_rad / cfg.yaw_step_rad)
     dyaw = np.arange(-n_yaw, n_yaw + 1, dtype=np.float64) * cfg.yaw_step_rad
     sc = _score(fieldv, pts_cells, local, dxy, dyaw, bilinear=False)
@@ -313,7 +371,7 @@ def _match(
     ti, di = np.unravel_index(int(np.argmax(sc)), sc.shape)
     off = np.array([dxy[di, 0], dxy[di, 1], dyaw[ti]])
     fine = np.arange(-cfg.fine_steps, cfg.fine_steps + 1, dtype=np.float64) / 4.0
-    fxy = np.stack(np.meshgrid(fine, fine, indexing="ij"), axis=-1).reshape(-1, 2)
+    fxy = _offset_grid(cfg.fine_steps, 4.0)
     fyaw = fine * cfg.yaw_step_rad
     sc2 = _score(fieldv, pts_cells, local + off, fxy, fyaw, bilinear=True)
     score = sc2.copy()
