@@ -27,12 +27,12 @@ Never-observed cells stay −1 in every output.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import minimum_filter1d
 
 from fremen.localisation.common import FloatArray, LaserScan, MapGeometry, Pose2, compose
 
@@ -154,20 +154,71 @@ def _free_start(scan: LaserScan, use: npt.NDArray[np.bool_], r_cells: FloatArray
     dtheta = abs(scan.angle_increment_rad)
     if not (dtheta > 0) or scan.size < 4:
         return np.zeros(r_cells.shape)
-    top = 10
-    idx = np.flatnonzero(use)
-    low = idx & -idx
-    level = np.where(idx == 0, top, np.log2(np.maximum(low, 1)).astype(np.intp))
-    level = np.minimum(level, top)
+    idx, level, groups = _beam_levels(use.tobytes())
     full = np.zeros(scan.size)
     full[idx] = r_cells
-    start = np.where(level >= top, 0.0, 0.5 / (np.exp2(level + 1) * dtheta))
-    for lv in np.unique(level[level < top]):
-        span = 1 << (int(lv) + 1)
-        near = minimum_filter1d(full, size=2 * span + 1, mode="nearest")
-        sel = level == lv
-        start[sel] = np.minimum(start[sel], near[idx[sel]])
+    start = np.where(level >= _TOP_LEVEL, 0.0, 0.5 / (np.exp2(level + 1) * dtheta))
+    near, half = full, 0
+    for lv, sel, at in groups:
+        near, half = _neighbourhood_min(near, half, 1 << (lv + 1))
+        start[sel] = np.minimum(start[sel], near[at])
     return start
+
+
+_TOP_LEVEL = 10
+
+
+@functools.lru_cache(maxsize=8)
+def _beam_levels(use: bytes) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp],
+                                      tuple[tuple[int, npt.NDArray[np.intp],
+                                                  npt.NDArray[np.intp]], ...]]:
+    """For the used beams (a bool mask's bytes) of :func:`_free_start`: their indices,
+    their levels, and per level below the top, in increasing order, the level, the
+    positions among the used beams and the beams at them. Scans mostly use the same
+    beams, so the answers are kept."""
+    mask = np.frombuffer(use, dtype=bool)
+    idx = np.flatnonzero(mask)
+    low = idx & -idx
+    level = np.where(idx == 0, _TOP_LEVEL, np.log2(np.maximum(low, 1)).astype(np.intp))
+    level = np.minimum(level, _TOP_LEVEL)
+    groups = []
+    for lv in np.unique(level[level < _TOP_LEVEL]):
+        sel = np.flatnonzero(level == lv)
+        groups.append((int(lv), sel, idx[sel]))
+    for a in (idx, level, *(g[1] for g in groups), *(g[2] for g in groups)):
+        a.setflags(write=False)
+    return idx, level, tuple(groups)
+
+
+def _neighbourhood_min(m: FloatArray, half: int, target: int) -> tuple[FloatArray, int]:
+    """From ``m``, the minimum of some values over each one's neighbours within ``half``
+    (0: the values themselves), the minimum within ``target`` (a power of two, at least
+    ``half``), windows cut at the ends (``minimum_filter1d``'s ``mode="nearest"``). The
+    window doubles at each step: within 2s of i is within s of i - s or of i + s."""
+    n = m.size
+    if half == 0:
+        left = np.empty_like(m)
+        right = np.empty_like(m)
+        left[1:] = m[:-1]
+        left[:1] = m[:1]
+        right[:-1] = m[1:]
+        right[-1:] = m[-1:]
+        m = np.minimum(np.minimum(left, m), right)
+        half = 1
+    while half < target:
+        left = np.empty_like(m)
+        right = np.empty_like(m)
+        if half < n:
+            left[half:] = m[:-half]
+            left[:half] = m[0]
+            right[:-half] = m[half:]
+            right[-half:] = m[-1]
+        else:
+            left[:] = m[0]
+            right[:] = m[-1]
+        m = np.minimum(left, right)
+        half *= 2
+    return m, half
 
 
 def _cells(
