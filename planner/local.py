@@ -255,6 +255,7 @@ class DwaController:
         n = int(round(cfg.local_grid_size_m / cfg.local_grid_resolution_m))
         self._n = n + (n % 2)  # even, so base_link sits on a cell corner
         self._half_m = 0.5 * self._n * cfg.local_grid_resolution_m
+        self._rows, self._cols = np.indices((self._n, self._n), dtype=np.int32)
         steps = int(round(cfg.horizon_s / cfg.rollout_dt_s))
         self._t = cfg.rollout_dt_s * np.arange(1, steps + 1)  # (T,)
         self.goal_checker = GoalChecker(cfg.goal_xy_tolerance_m, cfg.goal_yaw_tolerance_rad,
@@ -294,7 +295,15 @@ class DwaController:
             return np.full((self._n, self._n), math.inf), dropped, nearest, points
         occ = np.zeros((self._n, self._n), dtype=bool)
         occ[row[inside], col[inside]] = True
-        dist = ndimage.distance_transform_edt(~occ) * res
+        # The nearest hit cell of every cell; its distance from integer offsets, which
+        # is distance_transform_edt's own (sqrt of an exact sum of squares), made cheaper.
+        ft = ndimage.distance_transform_edt(~occ, return_distances=False, return_indices=True)
+        dr = ft[0] - self._rows
+        dc = ft[1] - self._cols
+        dr *= dr
+        dc *= dc
+        dr += dc
+        dist = np.sqrt(dr.astype(np.float64)) * res
         # Cell centres are up to half a diagonal from the true hit point.
         return np.maximum(dist - 0.5 * math.sqrt(2.0) * res, 0.0), dropped, nearest, points
 
@@ -332,7 +341,7 @@ class DwaController:
         n_v, n_w = vs.size, ws.size
         n_t = self._t.size
         v = np.repeat(vs, n_w)
-        w = np.broadcast_to(ws, (n_v, n_w)).ravel()
+        w = np.repeat(ws[None, :], n_v, axis=0).ravel()
         t = self._t[None, :]
         # Every speed shares the yaw rates' headings: their trigonometry is W x T, not S x T.
         th_w = ws[:, None] * t
@@ -343,7 +352,7 @@ class DwaController:
         y_arc = (v_over_w * (1.0 - np.cos(th_w))).reshape(-1, n_t)
         x = np.where(small[:, None], v[:, None] * t, x_arc)
         y = np.where(small[:, None], 0.0, y_arc)
-        return v, w, x, y, np.broadcast_to(th_w[:, -1], (n_v, n_w)).ravel()
+        return v, w, x, y, np.repeat(th_w[None, :, -1], n_v, axis=0).ravel()
 
     # -- the step ---------------------------------------------------------------------
 
