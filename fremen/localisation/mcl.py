@@ -241,10 +241,16 @@ def _unique_bins(bins: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.int64], np
     if lo <= -_KEY_RANGE or hi >= _KEY_RANGE:
         uniq, inverse = np.unique(bins, axis=0, return_inverse=True)
         return uniq, inverse.reshape(-1)
-    off = _KEY_RANGE
-    keys = ((bins[:, 0] + off) << 42) | ((bins[:, 1] + off) << 21) | bins[:, 2]
+    keys = _bin_keys(bins[:, 0], bins[:, 1], bins[:, 2])
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     return bins[first], inverse.reshape(-1)
+
+
+def _bin_keys(ix: npt.NDArray[np.int64], iy: npt.NDArray[np.int64],
+              iyaw: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """One int64 per bin, ordered as the (x, y, yaw) rows are, for x and y within
+    ``_KEY_RANGE`` of zero and yaw in [0, 2**21)."""
+    return ((ix + _KEY_RANGE) << 42) | ((iy + _KEY_RANGE) << 21) | iyaw
 
 
 def _dense_components(uniq: npt.NDArray[np.int64], n_yaw: int) -> tuple[int, npt.NDArray[np.intp]]:
@@ -268,6 +274,31 @@ def _dense_components(uniq: npt.NDArray[np.int64], n_yaw: int) -> tuple[int, npt
         lab = new
     roots, labels = np.unique(lab, return_inverse=True)
     return int(roots.size), labels.reshape(-1)
+
+
+def _sparse_components(uniq: npt.NDArray[np.int64], n_yaw: int) -> tuple[int, npt.NDArray[np.intp]]:
+    """:func:`_dense_components` on a sparse graph of the occupied bins (U, 3), each
+    bin's 26 neighbours found by key in the sorted keys."""
+    u = uniq.shape[0]
+    keys = _bin_keys(uniq[:, 0], uniq[:, 1], uniq[:, 2])
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    src_l, dst_l = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dt in (-1, 0, 1):
+                if dx == dy == dt == 0:
+                    continue
+                nk = _bin_keys(uniq[:, 0] + dx, uniq[:, 1] + dy, (uniq[:, 2] + dt) % n_yaw)
+                pos = np.minimum(np.searchsorted(sorted_keys, nk), u - 1)
+                found = sorted_keys[pos] == nk
+                src_l.append(np.flatnonzero(found))
+                dst_l.append(order[pos[found]])
+    src = np.concatenate(src_l)
+    dst = np.concatenate(dst_l)
+    graph = coo_matrix((np.ones(src.size), (src, dst)), shape=(u, u))
+    n_clusters, labels = connected_components(graph, directed=False)
+    return int(n_clusters), np.asarray(labels)
 
 
 class MonteCarloLocaliser:
@@ -568,29 +599,7 @@ class MonteCarloLocaliser:
         elif u <= _DENSE_CLUSTER_BINS:
             n_clusters, labels = _dense_components(uniq, n_yaw)
         else:
-            off = 1 << 20
-            keys = ((uniq[:, 0] + off) << 42) | ((uniq[:, 1] + off) << 21) | uniq[:, 2]
-            order = np.argsort(keys)
-            sorted_keys = keys[order]
-            src_l, dst_l = [], []
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for dt in (-1, 0, 1):
-                        if dx == dy == dt == 0:
-                            continue
-                        nk = (
-                            ((uniq[:, 0] + dx + off) << 42)
-                            | ((uniq[:, 1] + dy + off) << 21)
-                            | ((uniq[:, 2] + dt) % n_yaw)
-                        )
-                        pos = np.minimum(np.searchsorted(sorted_keys, nk), u - 1)
-                        found = sorted_keys[pos] == nk
-                        src_l.append(np.flatnonzero(found))
-                        dst_l.append(order[pos[found]])
-            src = np.concatenate(src_l)
-            dst = np.concatenate(dst_l)
-            graph = coo_matrix((np.ones(src.size), (src, dst)), shape=(u, u))
-            n_clusters, labels = connected_components(graph, directed=False)
+            n_clusters, labels = _sparse_components(uniq, n_yaw)
         particle_label = labels[inverse]
         cluster_w = np.bincount(particle_label, weights=self._weights, minlength=n_clusters)
         best = int(np.argmax(cluster_w))

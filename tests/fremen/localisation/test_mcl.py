@@ -21,7 +21,13 @@ from fremen.localisation import (
     relative,
     ros_pose_covariance,
 )
-from fremen.localisation.mcl import kld_sample_bound, low_variance_indices
+from fremen.localisation.mcl import (
+    _dense_components,
+    _sparse_components,
+    _unique_bins,
+    kld_sample_bound,
+    low_variance_indices,
+)
 
 from .conftest import room_geometry, room_grid, room_scan
 
@@ -261,3 +267,20 @@ def test_covariance_helpers() -> None:
     est = mcl.estimate()
     assert est is not None and est.covariance.shape == (3, 3)
     np.testing.assert_allclose(est.covariance, c * 0.01, atol=0.004)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(-4, 4), st.integers(-4, 4), st.integers(0, 5)),
+                min_size=2, max_size=60, unique=True), st.sampled_from([1, 2, 3, 6]))
+def test_the_dense_and_sparse_cluster_labellings_agree(
+        cells: list[tuple[int, int, int]], n_yaw: int) -> None:
+    """Small sets of occupied KLD bins are clustered on a dense adjacency matrix, large
+    ones on a sparse graph: both give the same components, numbered alike."""
+    bins = np.array([(x, y, t % n_yaw) for x, y, t in cells], dtype=np.int64)
+    uniq, _ = _unique_bins(bins)
+    n_d, lab_d = _dense_components(uniq, n_yaw)
+    n_s, lab_s = _sparse_components(uniq, n_yaw)
+    assert n_d == n_s
+    assert np.array_equal(lab_d, lab_s)
+    ref, inv = np.unique(bins, axis=0, return_inverse=True)
+    assert np.array_equal(uniq, ref) and np.array_equal(_unique_bins(bins)[1], inv.reshape(-1))
