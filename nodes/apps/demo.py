@@ -394,20 +394,21 @@ def patrol_rows(obs: StackObserver, settle_s: float = 1.0) -> list[dict[str, Any
             "map_score": float(r.patrol_map_score), "map_result": str(r.patrol_map_result),
             "docked": bool(r.docked) and on_charger(obs, t1 + settle_s, dock),
             "docked_reported": bool(r.docked), "map_used": str(r.map_used),
+            "bumps": len(obs.bumps(t0, t1)),
         })
     return rows
 
 
 def format_rows(rows: list[dict[str, Any]], utc_offset_s: float) -> str:
     head = (f"{'#':>3} {'start':<20}{'dist m':>7}{'m/s':>6}{'rec':>4}{'vis':>4}{'mis':>4}"
-            f"{'p50 cm':>7}{'p95 cm':>7} {'patrol map':<22}{'docked':>7}")
+            f"{'p50 cm':>7}{'p95 cm':>7}{'bump':>5} {'patrol map':<22}{'docked':>7}")
     lines = [head]
     for r in rows:
         verdict = ("accepted" if r["map_accepted"] else "REJECTED") if r["map_judged"] else "-"
         lines.append(
             f"{r['patrol']:>3} {iso(r['start'], utc_offset_s)[:16]:<20}{r['distance_m']:>7.1f}"
             f"{r['speed_mps']:>6.2f}{r['recoveries']:>4}{r['visited']:>4}{r['missed']:>4}"
-            f"{100 * r['err_p50_m']:>7.1f}{100 * r['err_p95_m']:>7.1f} "
+            f"{100 * r['err_p50_m']:>7.1f}{100 * r['err_p95_m']:>7.1f}{r.get('bumps', 0):>5} "
             f"{verdict + ' ' + format(r['map_score'], '.3f'):<22}"
             f"{'yes' if r['docked'] else 'NO':>7}")
     return "\n".join(lines)
@@ -435,6 +436,9 @@ def summary_figures(cfg: DemoConfig, rows: list[dict[str, Any]], obs: StackObser
                100.0 * float(np.mean([r["map_accepted"] for r in normal])) if normal else math.nan,
                "%", ">= 95"),
         Figure("patrols with a waypoint missed", float(missed), "", "-"),
+        # Contacts: a person walking into the robot is one too, so no target of 0.
+        Figure("bumper contacts while patrolling", float(sum(r.get("bumps", 0) for r in rows)),
+               "", "-"),
         Figure("achieved real-time factor while patrolling", obs.real_time_factor(), "x",
                ">= 10"),
     ]
@@ -531,6 +535,7 @@ def run_demo(cfg: DemoConfig) -> int:
     rows: list[dict[str, Any]] = []
     waypoints: list[dict[str, Any]] = []
     pred: dict[str, float] = {}
+    bumps: list[dict[str, Any]] = []
     progress = Progress()
     with running_stack(config, out / "stack.log") as proc:
         session = zenoh.open(zenoh_config(ZenohConfig(router_listen=(endpoint,))))
@@ -568,6 +573,7 @@ def run_demo(cfg: DemoConfig) -> int:
             waypoints = waypoint_outcomes(obs, world, origin, shape, radius)
             figures = summary_figures(cfg, rows, obs, pred, waypoints)
             figures += gate_calibration(cfg, obs, world, seed_yaml, start_s)
+            bumps = [b.__dict__ for b in obs.bumps()]
             obs.close()
         finally:
             session.close()
@@ -577,6 +583,7 @@ def run_demo(cfg: DemoConfig) -> int:
                        f"in {wall / 60:.1f} min", figures))
     summary = {"name": "demo", "days": cfg.days, "patrols_per_day": cfg.patrols_per_day,
                "seed": cfg.seed, "wall_s": wall, "patrols": rows, "waypoints": waypoints,
+               "bumps": bumps,
                "prediction": pred,
                "figures": [f.__dict__ | {"met": f.met()} for f in figures]}
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())

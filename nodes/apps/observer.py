@@ -2,10 +2,11 @@
 
 :class:`StackObserver` subscribes to the keys a person watching the robot would: the
 clock, the ground truth (simulation only), the localiser's pose, the patrol state and
-reports, the map server's events and the navigator's status. It measures what the stack
-itself cannot be trusted to say: the localisation error against ground truth, matched by
-stamp (:func:`pose_errors`), and the real-time factor the whole stack achieves. Nothing
-here feeds back into the stack.
+reports, the map server's events, the navigator's status and the base's state. It
+measures what the stack itself cannot be trusted to say: the localisation error against
+ground truth, matched by stamp (:func:`pose_errors`), the real-time factor the whole stack
+achieves, and every contact the bumper reports (:class:`Bump`), which no patrol report
+counts. Nothing here feeds back into the stack.
 """
 
 from __future__ import annotations
@@ -95,6 +96,34 @@ class _Series:
         return self.xy[k][0], self.xy[k][1], self.yaw[k]
 
 
+@dataclass(frozen=True)
+class Bump:
+    """One contact: the bumper's onset (s, the base state's stamp), the patrol's phase
+    then (``PatrolState.state``: 0 idle, 1 undocking, 2 patrolling, 3 returning, 4
+    docking, 5 paused) and the ground-truth position there (m, map frame; NaN without
+    one within a second)."""
+
+    t_s: float
+    phase: int
+    x_m: float
+    y_m: float
+
+
+class BumpLog:
+    """The contacts of a stream of base states: a bump is a change from released to
+    pressed, so a contact latched for a minute is one bump, however often the base
+    repeats its state; a first state that is pressed is one too."""
+
+    def __init__(self) -> None:
+        self._pressed = False
+        self.onsets: list[tuple[float, int]] = []  # (onset s, phase)
+
+    def on_state(self, t_s: float, pressed: bool, phase: int) -> None:
+        if pressed and not self._pressed:
+            self.onsets.append((t_s, phase))
+        self._pressed = pressed
+
+
 class StackObserver:
     """Subscribes on ``session`` to namespace ``ns`` and keeps what it saw.
 
@@ -118,6 +147,8 @@ class StackObserver:
         self.battery: float | None = None
         #: The patrol maps seen: (stamp s, cells (H, W) int8), in order.
         self.patrol_maps: list[tuple[float, npt.NDArray[np.int8]]] = []
+        self._phase = 0  # the last patrol state seen
+        self._bumps = BumpLog()
         self._subs = [
             session.declare_subscriber(keys.PATROL_MAP.key(ns),
                                        self._wrap(keys.PATROL_MAP, self._patrol_map)),
@@ -136,6 +167,8 @@ class StackObserver:
             session.declare_subscriber(keys.BATTERY.key(ns),
                                        self._wrap(keys.BATTERY, self._battery)),
             session.declare_subscriber(keys.GOAL.key(ns), self._wrap(keys.GOAL, self._goal)),
+            session.declare_subscriber(keys.BASE_STATE.key(ns),
+                                       self._wrap(keys.BASE_STATE, self._base)),
         ]
         self.decode_errors = 0
 
@@ -171,7 +204,8 @@ class StackObserver:
     def _state(self, msg: Any) -> None:
         t = messages.stamp_to_s(msg.header.stamp)
         pid = int(msg.patrol_id)
-        active = int(msg.state) != 0
+        self._phase = int(msg.state)
+        active = self._phase != 0
         last = self.patrols[-1] if self.patrols else None
         if active and (last is None or last.patrol_id != pid):
             self.patrols.append(PatrolWindow(pid, t))
@@ -224,6 +258,10 @@ class StackObserver:
     def _battery(self, msg: Any) -> None:
         self.battery = float(msg.percentage)
 
+    def _base(self, msg: Any) -> None:
+        self._bumps.on_state(messages.stamp_to_s(msg.header.stamp), bool(msg.bumper),
+                             self._phase)
+
     # ---------------------------------------------------------------- queries
     def real_time_factor(self, window_s: float | None = None) -> float:
         """Sim seconds per wall second over the last ``window_s`` of wall time (None: the
@@ -266,6 +304,16 @@ class StackObserver:
         """Every goal with its first terminal status (None: none seen)."""
         with self._lock:
             return [(g, self.goal_ends.get(g[0])) for g in self.goals]
+
+    def bumps(self, t0: float = -math.inf, t1: float = math.inf) -> list[Bump]:
+        """The contacts whose onset lies within [t0, t1] (s), in order."""
+        with self._lock:
+            out = []
+            for t, phase in self._bumps.onsets:
+                if t0 <= t <= t1:
+                    p = self._gt.nearest(t, 1.0)
+                    out.append(Bump(t, phase, *(p[:2] if p else (math.nan, math.nan))))
+            return out
 
     def snapshot(self) -> tuple[list[PatrolWindow], list[Any], list[Any]]:
         with self._lock:

@@ -290,7 +290,8 @@ def test_patrol_completes_in_simulation(tmp_path: Any) -> None:
     try:
         wait_for_nodes(session, ns, names, timeout_s=40.0)
         report = reports.get(timeout=90.0)
-        assert report.waypoints_visited == 2 and report.waypoints_missed == 0
+        failures = [(s.goal_id, s.failure, s.message) for s in statuses if s.failure]
+        assert report.waypoints_visited == 2 and report.waypoints_missed == 0, (report, failures)
         assert report.planning_failures == 0
         assert report.distance_m > 2 * (4.0 - 1.15)
         assert 0.05 < report.average_speed_mps <= 0.6
