@@ -242,9 +242,8 @@ def _linspace(start: float, stop: float, num: int) -> FloatArray:
 
 class DwaController:
     """Dynamic-window controller (see the module docstring). Stateless between steps
-    apart from precomputed tables, its goal checker's latch on the last goal reached
-    in position (:class:`GoalChecker`) and the last forward speed it commanded, which
-    bounds a stop's ramp (:meth:`_braking_from`), so one instance may follow many plans."""
+    apart from precomputed tables and its goal checker's latch on the last goal reached
+    in position (:class:`GoalChecker`), so one instance may follow many plans."""
 
     def __init__(self, config: DwaConfig | None = None, robot: RobotModel | None = None) -> None:
         self.config = cfg = config or DwaConfig()
@@ -261,7 +260,6 @@ class DwaController:
         self._t = cfg.rollout_dt_s * np.arange(1, steps + 1)  # (T,)
         self.goal_checker = GoalChecker(cfg.goal_xy_tolerance_m, cfg.goal_yaw_tolerance_rad,
                                         cfg.goal_xy_hysteresis_m)
-        self._last_v: float | None = None
 
     @property
     def control_period_s(self) -> float:
@@ -359,19 +357,6 @@ class DwaController:
     # -- the step ---------------------------------------------------------------------
 
     def compute(
-        self,
-        pose: Pose2D,
-        velocity: tuple[float, float],
-        plan: npt.ArrayLike,
-        scan: Scan | None,
-        costmap: Costmap | None = None,
-    ) -> ControlOutput:
-        """One control step (:meth:`_compute`); its forward speed is kept for the next."""
-        out = self._compute(pose, velocity, plan, scan, costmap)
-        self._last_v = out.v_mps if math.isfinite(out.v_mps) else None
-        return out
-
-    def _compute(
         self,
         pose: Pose2D,
         velocity: tuple[float, float],
@@ -585,21 +570,9 @@ class DwaController:
     ) -> ControlOutput:
         lim = self.robot
         dt = self.config.control_period_s
-        vb = self._braking_from(v0)
-        v = math.copysign(max(abs(vb) - lim.max_decel_mps2 * dt, 0.0), vb)
+        v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
         w = math.copysign(max(abs(w0) - self._yaw_accel * dt, 0.0), w0)
         return ControlOutput(v, w, not goal_reached, goal_reached, nearest, dropped, admissible)
-
-    def _braking_from(self, v0: float) -> float:
-        """The forward speed (m/s) a stop ramps down from: the measured ``v0``, but never
-        beyond the last command on the same side of zero. The measurement lags the
-        command by the loop's latency (a time-warped simulator multiplies it), so a ramp
-        from the measurement alone commands the speed back up each step, and a robot
-        stopping at its goal rolls on into what lies past it."""
-        last = self._last_v
-        if last is None:
-            return v0
-        return min(v0, max(last, 0.0)) if v0 >= 0.0 else max(v0, min(last, 0.0))
 
     def _rotate_to(
         self, yaw_err: float, v0: float, w0: float, nearest: float, dropped: int
@@ -613,6 +586,5 @@ class DwaController:
         )
         dw = self._yaw_accel * dt
         w = float(np.clip(w_goal, w0 - dw, w0 + dw))
-        vb = self._braking_from(v0)
-        v = math.copysign(max(abs(vb) - lim.max_decel_mps2 * dt, 0.0), vb)
+        v = math.copysign(max(abs(v0) - lim.max_decel_mps2 * dt, 0.0), v0)
         return ControlOutput(v, w, False, False, nearest, dropped, 1)

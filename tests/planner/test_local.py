@@ -263,39 +263,3 @@ def test_against_a_shut_door_met_late_it_leaves_the_contact_never_getting_closer
             lowest = min(lowest, pose[1])
         assert lowest > 0.36 - 1e-3, yaw_deg  # never nearer the leaf than it stood
         assert pose[1] > 0.35 + 0.03 and pose[0] > 0.5, (yaw_deg, pose)  # out, and away
-
-
-def test_a_stop_at_the_goal_ramps_down_from_the_last_command_not_a_lagging_measurement(
-) -> None:
-    """Driving west at 0.6 m/s into a goal that faces east, with the measured speed the
-    command of 0.4 s before (a 12x time warp's latency): the stop at the goal ramps the
-    command down to zero at the deceleration limit. Ramping from the measurement alone,
-    each command is the stale speed less one step's braking, and the robot rolls on past
-    its goal (into the charger's wall, in a live patrol)."""
-    ctrl = DwaController()
-    dt, lag = ctrl.config.control_period_s, 4
-    decel = ctrl.robot.max_decel_mps2
-    plan = np.array([[x, 0.0, 0.0] for x in np.linspace(3.0, 1.15, 38)])
-    pose = [3.0, 0.0, math.pi]
-    sent = [0.6] * lag
-    w = 0.0
-    in_tolerance: list[float] = []
-    for _ in range(200):
-        v_meas = sent[-lag]
-        out = ctrl.compute((pose[0], pose[1], pose[2]), (v_meas, w), plan, None)
-        if math.hypot(pose[0] - 1.15, pose[1]) <= ctrl.config.goal_xy_tolerance_m:
-            in_tolerance.append(out.v_mps)
-        sent.append(out.v_mps)
-        w = out.w_radps
-        v = sent[-lag]  # what the base is doing now
-        pose[0] += v * math.cos(pose[2]) * dt
-        pose[1] += v * math.sin(pose[2]) * dt
-        pose[2] += w * dt
-        if out.goal_reached:
-            break
-    assert out.goal_reached
-    ramp = np.array(in_tolerance)
-    assert ramp.size and (np.diff(ramp) <= 1e-12).all()  # never back up again
-    k = int(np.argmax(ramp <= 0.0))
-    assert ramp[k] == 0.0 and k <= math.ceil(0.6 / (decel * dt))
-    assert pose[0] > 1.15 - 0.6  # stopped within half a metre of the goal
