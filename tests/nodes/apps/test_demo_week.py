@@ -20,6 +20,11 @@ any (a navigator gives up a goal after 8): measured 0.3 and 2 (seed 0), 0.6 and 
 (seed 1), earlier 0.5 and 6, 1.1 and 5 (and a patrol of 18 that the escape from a
 contact has since fixed).
 
+Bumper contacts are held to ≤ 7 over the week, one a simulated day: a person who walks
+into the robot is one too (the simulated people do not give way), so no target of 0.
+Measured 2 here (both at office_a's doorway, one patrol), and 2-5 in the CI runs that
+were counted from their recordings.
+
 The one-day test (``test_demo_e2e.py``) runs the same loop in a minute; this one takes
 about seven.
 """
@@ -66,3 +71,4 @@ def test_the_default_demo_for_a_week(tmp_path: Path) -> None:
     assert fig["localisation error max, all patrols"] <= 0.30
     recoveries = [r["recoveries"] for r in rows]
     assert sum(recoveries) <= 3 * len(rows) and max(recoveries) <= 8, recoveries
+    assert fig["bumper contacts while patrolling"] <= 7, summary["bumps"]
