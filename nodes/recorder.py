@@ -102,6 +102,14 @@ class RecorderNode(Node):
             sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{cfg.grpc_port}/proxy"))
         self.rec.set_sinks(*sinks, default_blueprint=bp)
 
+    def stats(self) -> dict[str, Any]:
+        """The node's counters and, under ``keys``, the messages received, recorded and
+        dropped per key so far: a publisher can wait on them before it stops the
+        recorder, rather than on a guess of the transport's delay."""
+        out = super().stats()
+        out["keys"] = self.core.stats()
+        return out
+
     def _on_sample(self, sample: Any) -> None:
         if sample.kind != zenoh.SampleKind.PUT:
             return

@@ -9,9 +9,10 @@ All randomness comes from the generator given to the constructor.
 * Start-up: the filter is made from the first map, then initialised at the configured
   ``initial_pose``, at an initial pose that arrived before the map, or over the map's
   free space (``global_localisation``); otherwise it waits for an initial pose.
-* Motion: each scan is paired with the latest odometry at or before its stamp (no
-  interpolation); the filter's update_min_d / update_min_a gating decides whether the
-  scan corrects it.
+* Motion: each scan is paired with the odometry at its stamp, interpolated between the
+  samples either side of it (:meth:`OdomBuffer.for_scan`), or the latest earlier sample
+  while no later one has arrived; the filter's update_min_d / update_min_a gating
+  decides whether the scan corrects it.
 * Pose: after every correction the filter's estimate, stamped with the scan's time;
   between corrections the last estimate composed with the odometry since, at most every
   ``pose_period_s``, so that consumers get a pose at scan rate as TF would give them in

@@ -16,7 +16,6 @@ busier stretch.
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
@@ -32,7 +31,7 @@ from nodes.apps.observer import StackObserver
 from nodes.harness import Figure, format_table
 from nodes.runtime import keys
 from nodes.runtime.config import ZenohConfig
-from nodes.runtime.node import free_tcp_port, wait_for_nodes, zenoh_config
+from nodes.runtime.node import free_tcp_port, node_stats, wait_for_nodes, zenoh_config
 from nodes.runtime.timebase import iso, parse_time
 from nodes.runtime.worldfile import load_world
 
@@ -71,13 +70,6 @@ class SoakConfig:
     def demo(self) -> DemoConfig:
         return DemoConfig(out=self.out, days=self.days, patrols_per_day=self.patrols_per_day,
                           seed=self.seed, real_time_factor=self.real_time_factor)
-
-
-def query_stats(session: zenoh.Session, node: str, timeout_s: float = 5.0) -> dict[str, Any] | None:
-    for reply in session.get(keys.stats_key(NS, node), timeout=timeout_s):
-        if reply.ok is not None:
-            return dict(json.loads(reply.ok.payload.to_bytes()))
-    return None
 
 
 class ClockGaps:
@@ -186,7 +178,7 @@ def run_soak(cfg: SoakConfig) -> int:
                     _, reports, _ = obs.snapshot()
                     now = time.monotonic()
                     if now >= next_sample or len(reports) >= demo.patrols:
-                        stats = {n: s for n in names if (s := query_stats(session, n)) is not None}
+                        stats = {n: s for n in names if (s := node_stats(session, NS, n)) is not None}
                         samples.append({"wall_s": now - wall0, "sim_s": obs.sim_time,
                                         "patrols": len(reports), "stats": stats})
                         next_sample = now + cfg.sample_period_s

@@ -41,6 +41,7 @@ from nodes.runtime.config import ZenohConfig, load_stack
 from nodes.runtime.node import (
     encoding_for,
     free_tcp_port,
+    node_stats,
     open_router,
     wait_for_nodes,
     zenoh_config,
@@ -115,6 +116,9 @@ def measure_recorder(sim_s: float, speedup: float = 10.0, workdir: str | Path | 
             published[m.topic.key(NS)] += 1
         wall = time.monotonic() - wall0
         cpu = _cpu(ps) - cpu0
+        # The last messages may still be on their way through the router when the loop
+        # ends; stopping the recorder then would lose them and count them as dropped.
+        _wait_received(session, published, timeout_s=30.0)
         for p in pubs.values():
             p.undeclare()
     finally:
@@ -132,6 +136,19 @@ def measure_recorder(sim_s: float, speedup: float = 10.0, workdir: str | Path | 
     return RecorderRun(cpu_cores=cpu / wall, wall_s=wall, sim_s=sim_s, published=published,
                        recorded=recorded, rrd_bytes=os.path.getsize(rrd),
                        payload_bytes=sum(len(m.payload) for m in archive.messages), rrd_path=str(rrd))
+
+
+def _wait_received(session: zenoh.Session, published: Counter[str], timeout_s: float) -> bool:
+    """Until the recorder reports (its stats queryable) at least ``published`` messages
+    received on every key, or ``timeout_s``; whether it did."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        stats = node_stats(session, NS, "recorder", timeout_s=max(0.1, deadline - time.monotonic()))
+        got = (stats or {}).get("keys", {})
+        if all(got.get(k, {}).get("received", 0) >= n for k, n in published.items()):
+            return True
+        time.sleep(0.01)  # between polls of the status, not a guess of the delay
+    return False
 
 
 def _matching(pub: Any) -> bool:

@@ -642,6 +642,19 @@ def _parameters(query: Any) -> dict[str, str]:
     return out
 
 
+def node_stats(session: zenoh.Session, ns: str, node: str,
+               timeout_s: float = 5.0) -> dict[str, Any] | None:
+    """A node's counters (:meth:`Node.stats`, on ``{ns}/@node/{name}/stats``), or None
+    when it does not answer within ``timeout_s``."""
+    for reply in session.get(keys.stats_key(ns, node), timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                return dict(json.loads(reply.ok.payload.to_bytes()))
+            except (ValueError, TypeError):
+                return None
+    return None
+
+
 def call(
     session: zenoh.Session,
     ns: str,
