@@ -149,6 +149,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_drift(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("RUST_LOG", "error")  # the reader's own truncation warning
+    from nodes.tools.drift import main as drift_main
+
+    return drift_main(args.file, args.leg_m, args.json, allow_truncated=args.allow_truncated)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from nodes.apps.demo import DemoConfig, parse_failure, run_demo
 
@@ -425,6 +434,15 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--allow-truncated", action="store_true",
                     help="replay a recording whose writer did not finish, up to the cut")
     rp.set_defaults(func=cmd_replay)
+
+    dr = sub.add_parser("drift", help="a recorded session's localisation against its "
+                        "odometry over straight legs (does the filter follow the odometry?)")
+    dr.add_argument("file", help="the session (.rrd) with ground truth, poses and odometry")
+    dr.add_argument("--leg-m", type=float, default=10.0, help="a leg's length (m)")
+    dr.add_argument("--json", default=None, help="write the figures and the legs here")
+    dr.add_argument("--allow-truncated", action="store_true",
+                    help="read a recording whose writer did not finish, up to the cut")
+    dr.set_defaults(func=cmd_drift)
 
     demo = sub.add_parser("demo", help="the live loop in simulation over simulated days "
                           "(every node its own process, embedded router, no robot)")
