@@ -113,7 +113,7 @@ def legs(tracks: Tracks, leg_m: float = 10.0, straightness: float = 0.95,
     t = p[:, 0]
     truth, odom, est = _at(tr, t), _at(od, t), p[:, 1:3]
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth, axis=0).T))])
-    # The last pose before each gap: a leg may not span one.
+    # Each pose labelled with the number of gaps before it: a leg may not span one.
     gap_after = np.concatenate([np.diff(t) > max_gap_s, [False]])
     gaps_before = np.concatenate([[0], np.cumsum(gap_after)[:-1]])
     out: list[Leg] = []
@@ -136,13 +136,15 @@ def legs(tracks: Tracks, leg_m: float = 10.0, straightness: float = 0.95,
 
 def pose_errors(tracks: Tracks, max_gap_s: float = 1.0) -> FloatArray:
     """Position errors (m) of the poses against the truth interpolated at their stamps,
-    for poses within ``max_gap_s`` of a truth sample on each side."""
+    for poses between two truth samples at most ``max_gap_s`` apart."""
     tr, p = tracks.truth, tracks.pose
     if tr.shape[0] < 2 or p.shape[0] == 0:
         return np.zeros(0)
-    k = np.searchsorted(tr[:, 0], p[:, 0])
-    ok = (k > 0) & (k < tr.shape[0])
-    kk = np.clip(k, 1, tr.shape[0] - 1)
+    n = tr.shape[0]
+    k = np.searchsorted(tr[:, 0], p[:, 0], side="right")
+    k = np.where(p[:, 0] == tr[-1, 0], n - 1, k)  # the truth's last stamp brackets itself
+    ok = (k > 0) & (k < n)
+    kk = np.clip(k, 1, n - 1)
     ok &= (tr[kk, 0] - tr[kk - 1, 0]) <= max_gap_s
     q = p[ok]
     return np.asarray(np.hypot(*(q[:, 1:3] - _at(tr, q[:, 0])).T), dtype=np.float64)

@@ -78,10 +78,17 @@ def test_a_curved_path_or_a_warp_gives_no_leg() -> None:
 def test_pose_errors_are_taken_at_the_stamps() -> None:
     truth = corridor()
     est = truth[::5].copy()
+    est[:, 0] += 0.05  # between the truth's samples: interpolated
     est[:, 2] += 0.1
     err = pose_errors(Tracks(truth, est, truth))
-    assert err.size == est.shape[0] - 1  # the last one lies at the truth's end
-    assert np.allclose(err, 0.1)
+    assert err.size == est.shape[0]
+    assert np.allclose(err, np.hypot(0.1, 0.5 * 0.05))
+    at_ends = truth[[0, -1]].copy()
+    assert pose_errors(Tracks(truth, at_ends, truth)).tolist() == [0.0, 0.0]
+    gap = truth.copy()
+    gap[truth[:, 0] > 30.0, 0] += 100.0  # no truth for 100 s
+    inside = np.array([[80.0, 0.0, 9.75]])
+    assert pose_errors(Tracks(gap, inside, gap)).size == 0
 
 
 def test_bad_arguments_are_refused() -> None:
