@@ -6,9 +6,10 @@ carry the position forward by odometry, and the estimate then takes on the odome
 error. This reads a recorded session (``.rrd``: ``{ns}/ground_truth``, ``{ns}/pose``
 and ``{ns}/odom``) and measures that, over legs of straight driving:
 
-* A leg is ``leg_m`` metres of the ground truth's path (measured at the localiser's
-  pose stamps) whose end lies at least ``straightness`` × ``leg_m`` from its start, with
-  no gap between poses longer than ``max_gap_s`` (a warp). Legs do not overlap.
+* A leg is the shortest stretch of at least ``leg_m`` metres of the ground truth's path
+  (measured at the localiser's pose stamps) whose end lies at least ``straightness`` ×
+  its path length from its start, with no gap between poses longer than ``max_gap_s``
+  (a warp). Legs do not overlap.
 * Per leg, the displacement error (m) of the estimate, |Δ pose| − |Δ truth|, and of the
   odometry, |Δ odom| − |Δ truth|. Displacements are frame-free, so the odometry's frame
   need not be aligned with the map.
