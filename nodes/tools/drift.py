@@ -18,7 +18,7 @@ and ``{ns}/odom``) and measures that, over legs of straight driving:
   odometry's; one that follows the odometry has the odometry's, correlated near 1.
 
 Also the position error of every pose against the ground truth at its stamp (p95 and
-max, m), as ``fremen-nav demo`` reports it. Messages that do not decode, or are not
+max, m), over the whole session (``fremen-nav demo`` counts the patrols only). Messages that do not decode, or are not
 finite, are counted and left out.
 """
 
@@ -34,7 +34,7 @@ from nodes.harness import Figure, report
 from nodes.recording.archive import Archive, read_archive
 from nodes.runtime import keys, messages
 
-__all__ = ["Leg", "Tracks", "drift_figures", "legs", "main", "tracks_of"]
+__all__ = ["Leg", "Tracks", "drift_figures", "legs", "main", "pose_errors", "tracks_of"]
 
 FloatArray = npt.NDArray[np.float64]
 
