@@ -18,7 +18,8 @@ and ``{ns}/odom``) and measures that, over legs of straight driving:
   odometry's; one that follows the odometry has the odometry's, correlated near 1.
 
 Also the position error of every pose against the ground truth at its stamp (p95 and
-max, m), over the whole session (``fremen-nav demo`` counts the patrols only). Messages that do not decode, or are not
+max, m; :func:`~fremen.localisation.evaluation.pose_errors`), over the whole session
+(``fremen-nav demo`` counts the patrols only). Messages that do not decode, or are not
 finite, are counted and left out.
 """
 
@@ -30,11 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fremen.localisation.evaluation import pose_errors
 from nodes.harness import Figure, report
 from nodes.recording.archive import Archive, read_archive
 from nodes.runtime import keys, messages
 
-__all__ = ["Leg", "Tracks", "drift_figures", "legs", "main", "pose_errors", "tracks_of"]
+__all__ = ["Leg", "Tracks", "drift_figures", "legs", "main", "tracks_of"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -135,24 +137,9 @@ def legs(tracks: Tracks, leg_m: float = 10.0, straightness: float = 0.95,
     return out
 
 
-def pose_errors(tracks: Tracks, max_gap_s: float = 1.0) -> FloatArray:
-    """Position errors (m) of the poses against the truth interpolated at their stamps,
-    for poses between two truth samples at most ``max_gap_s`` apart."""
-    tr, p = tracks.truth, tracks.pose
-    if tr.shape[0] < 2 or p.shape[0] == 0:
-        return np.zeros(0)
-    n = tr.shape[0]
-    k = np.searchsorted(tr[:, 0], p[:, 0], side="right")
-    k = np.where(p[:, 0] == tr[-1, 0], n - 1, k)  # the truth's last stamp brackets itself
-    ok = (k > 0) & (k < n)
-    kk = np.clip(k, 1, n - 1)
-    ok &= (tr[kk, 0] - tr[kk - 1, 0]) <= max_gap_s
-    q = p[ok]
-    return np.asarray(np.hypot(*(q[:, 1:3] - _at(tr, q[:, 0])).T), dtype=np.float64)
-
-
 def drift_figures(tracks: Tracks, found: list[Leg]) -> list[Figure]:
-    err = pose_errors(tracks)
+    err = pose_errors(tracks.pose[:, 0], tracks.pose[:, 1:3], tracks.truth[:, 0],
+                      tracks.truth[:, 1:3], max_gap_s=1.0)
     e = np.array([leg.est_error_m for leg in found])
     o = np.array([leg.odom_error_m for leg in found])
     corr = float(np.corrcoef(e, o)[0, 1]) if e.size >= 3 and e.std() > 0 and o.std() > 0 else math.nan

@@ -18,7 +18,7 @@ from nodes.recording.archive import SIM_TIME
 from nodes.recording.session import write_session
 from nodes.runtime import keys
 from nodes.runtime.node import encoding_for
-from nodes.tools.drift import Tracks, legs, pose_errors
+from nodes.tools.drift import Tracks, legs
 
 
 def corridor(seconds: float = 60.0, hz: float = 10.0, v_mps: float = 0.5) -> np.ndarray:
@@ -73,22 +73,6 @@ def test_a_curved_path_or_a_warp_gives_no_leg() -> None:
     found = legs(Tracks(warped, warped, warped), leg_m=10.0)
     assert len(found) == 2
     assert all(leg.t1_s < 26.0 or leg.t0_s > 3600.0 for leg in found)
-
-
-def test_pose_errors_are_taken_at_the_stamps() -> None:
-    truth = corridor()
-    est = truth[::5].copy()
-    est[:, 0] += 0.05  # between the truth's samples: interpolated
-    est[:, 2] += 0.1
-    err = pose_errors(Tracks(truth, est, truth))
-    assert err.size == est.shape[0]
-    assert np.allclose(err, np.hypot(0.1, 0.5 * 0.05))
-    at_ends = truth[[0, -1]].copy()
-    assert pose_errors(Tracks(truth, at_ends, truth)).tolist() == [0.0, 0.0]
-    gap = truth.copy()
-    gap[truth[:, 0] > 30.0, 0] += 100.0  # no truth for 100 s
-    inside = np.array([[80.0, 0.0, 9.75]])
-    assert pose_errors(Tracks(gap, inside, gap)).size == 0
 
 
 def test_bad_arguments_are_refused() -> None:
